@@ -1,0 +1,1 @@
+"""Physics of one filament as pure array functions: profiles, mobility, forces, constraint."""

@@ -1,0 +1,266 @@
+"""One free elastic filament: forces, mobility and the constrained linear solves.
+
+Equations (model.md, convention: f = force per length exerted by the filament on the fluid):
+
+    x_t = M(x) f,    M = Lambda (+ K for the non-local model),
+    f   = -(beta_s x_ss)_ss + (T x_s)_s + w e_g,       e_g = (0, -1, 0),
+    |x_s| = 1,      free ends: x_ss = x_sss = 0 and T = 0 at s = 0, 1.
+
+Spatial discretisation (Chebyshev-Lobatto nodes, N values per component):
+- position rows by rectangular collocation (Driscoll & Hale): the evolution equation is
+  imposed at the N - 4 first-kind Chebyshev points (through the interpolation matrix P4) and
+  the four free-end conditions x_ss = x_sss = 0 at both ends close each component exactly;
+- tension T has T(0) = T(1) = 0 built in (only the N - 2 interior values are unknowns) and
+  the inextensibility rows are imposed at the N - 2 first-kind points (matrix P2).
+
+Two solves are provided.
+
+``instantaneous``: the rate form at a given shape. Inextensibility x_s . (x_t)_s = 0 is a
+linear equation for T once x_t = M f(T) is substituted:
+    P2 [ x_s . D M (F_T T) ] = -P2 [ x_s . D M (B x + f_g) ],   F_T T = D (T x_s).
+This is the discrete Tornberg-Shelley tension equation without the identities that assume
+|x_s| = 1 (they are exact consequences of it in the continuum).
+
+``implicit``: one step of a linearly implicit scheme
+    a0 x^{n+1} - M(x*) [ B x^{n+1} + D(T^{n+1} x*_s) ] = h + M(x*) f_g,
+with the geometry x* (extrapolated) frozen in M and in the tension force, and the
+inextensibility imposed on the NEW positions, linearised about x*:
+    x*_s . x^{n+1}_s = (1 + |x*_s|^2) / 2.
+This identity gives |x^{n+1}_s|^2 - 1 = |x^{n+1}_s - x*_s|^2 exactly (at the collocation
+points): the length error of every step is the square of the (small) extrapolation error,
+it never accumulates, and no penalty parameter is needed. The integrator (integrate.py)
+chooses a0, h and x* (BDF1/BDF2 coefficients).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dgesv
+
+from stokesfil.discretize import Chebyshev
+from stokesfil.physics import profiles
+from stokesfil.physics.mobility import FinitePartOperator, local_mobility
+
+
+@dataclass(frozen=True)
+class FilamentParams:
+    """Physical parameters of one filament (see config [physics])."""
+
+    beta: float
+    eps: float
+    mobility: str = "nonlocal"  # "nonlocal" | "local"
+    profile: str = "cylinder"  # "cylinder" | "spheroid"
+    weight: str = "uniform"  # "uniform" | "area"
+    stiffness: str = "uniform"  # "uniform" | "area2"
+    gravity: bool = True
+    end_cap: float = profiles.DEFAULT_END_CAP  # cylinder end regularisation, in radii
+
+
+class MobilityNotPositive(ValueError):
+    """The discrete mobility has a non-positive eigenvalue: slender-body theory is unresolved."""
+
+
+class FilamentModel:
+    """Static operators for one filament on n Chebyshev nodes (geometry-independent)."""
+
+    def __init__(self, params: FilamentParams, n: int):
+        self.params = params
+        self.n = n
+        self.cheb = cheb = Chebyshev(n)
+        self.s = cheb.s
+        self.D1 = cheb.derivative(1)
+        self.D2 = cheb.derivative(2)
+        self.D3 = cheb.derivative(3)
+        self.D4 = cheb.derivative(4)
+        self.c0 = profiles.local_coefficient(self.s, params.eps, params.profile, params.end_cap)
+        self.w = profiles.weight_density(self.s, params.profile, params.weight)
+        self.beta_s = params.beta * profiles.stiffness_profile(
+            self.s, params.profile, params.stiffness
+        )
+        if np.any(self.beta_s[[0, -1]] <= 0.0):
+            raise ValueError(
+                "physics.stiffness = 'area2' with physics.profile = 'spheroid' gives zero "
+                "stiffness at the ends, which the free-end conditions x_ss = x_sss = 0 do not "
+                "fit; use stiffness = 'uniform' or profile = 'cylinder'"
+            )
+        # bending force f_B = B x per component: -(beta_s x_ss)_ss
+        if params.stiffness == "uniform":
+            self.B = -params.beta * self.D4
+        else:
+            self.B = -self.D2 @ (self.beta_s[:, None] * self.D2)
+        self.finite_part = (
+            FinitePartOperator(self.s, cheb.sign_weights, self.D1)
+            if params.mobility == "nonlocal"
+            else None
+        )
+        self.P2 = cheb.resample_to_gauss(n - 2)  # rate-form tension rows
+        self.Pt = cheb.resample_to_gauss(n - 1)  # tangential rows and inextensibility
+        self.Pn = cheb.resample_to_gauss(n - 4)  # normal rows (4th order in x)
+        self.PtD1 = self.Pt @ self.D1
+        self.P_tn = np.vstack([self.Pt, self.Pn])
+        # end operators: (2 ends, 2 ops, N) -> rows [end0 D2, end0 D3, end1 D2, end1 D3]
+        self.end_ops = np.stack(
+            [np.stack([self.D2[0], self.D3[0]]), np.stack([self.D2[-1], self.D3[-1]])]
+        )
+        # T(0) = T(1) = 0: interior unknowns only
+        self.D1_int = self.D1[:, 1:-1]
+
+    # ---------------------------------------------------------------------------------
+    def gravity_force(self, d: int) -> np.ndarray:
+        """(d N,) flattened weight force w e_g (zero if gravity is off)."""
+        f = np.zeros((d, self.n))
+        if self.params.gravity:
+            f[1] = -self.w
+        return f.reshape(-1)
+
+    def mobility(self, x: np.ndarray, tangent=None, curvature=None) -> np.ndarray:
+        """(d N, d N) mobility M(x) for positions x: (N, d)."""
+        if tangent is None:
+            tangent = self.D1 @ x
+        m = local_mobility(tangent, self.c0)
+        if self.finite_part is not None:
+            if curvature is None:
+                curvature = self.D2 @ x
+            m += self.finite_part.matrix(x, tangent, curvature)
+        return m
+
+    def tension_force_matrix(self, tangent: np.ndarray) -> np.ndarray:
+        """(d N, N-2) matrix F_T: interior tensions -> flattened (T x_s)_s."""
+        n, d = tangent.shape
+        # (D (T t_a))_i = sum_j D_ij t_ja T_j  for interior j
+        ft = self.D1_int[None, :, :] * tangent[1:-1, :].T[:, None, :]  # (d, N, N-2)
+        return ft.reshape(d * n, n - 2)
+
+    def constraint_matrix(self, tangent: np.ndarray) -> np.ndarray:
+        """(N-2, d N) matrix C: v -> P2 [ sum_a t_a (D v_a) ]."""
+        n, d = tangent.shape
+        c = np.einsum("ik,ka,kj->iaj", self.P2, tangent, self.D1)  # (N-2, d, N)
+        return c.reshape(n - 2, d * n)
+
+    def full_tension(self, t_interior: np.ndarray) -> np.ndarray:
+        """(N,) tension with the zero end values re-attached."""
+        out = np.zeros(self.n)
+        out[1:-1] = t_interior
+        return out
+
+    # ---------------------------------------------------------------------------------
+    def instantaneous(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity and tension at shape x: (N, d) -> (x_t (N, d), T (N,))."""
+        n, d = x.shape
+        tangent = self.D1 @ x
+        mob = self.mobility(x, tangent)
+        ft = self.tension_force_matrix(tangent)
+        con = self.constraint_matrix(tangent)
+        f_other = (self.B @ x).T.reshape(-1) + self.gravity_force(d)
+        lhs = con @ (mob @ ft)
+        rhs = -con @ (mob @ f_other)
+        tension = np.linalg.solve(lhs, rhs)
+        vel = mob @ (f_other + ft @ tension)
+        return vel.reshape(d, n).T, self.full_tension(tension)
+
+    def implicit(
+        self, x_star: np.ndarray, a0: float, history: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Solve one linearly implicit step (see module docstring).
+
+        x_star: (N, d) extrapolated geometry; a0: coefficient of x^{n+1};
+        history: (N, d) the explicit part h of the time derivative.
+        Returns x^{n+1}: (N, d) and T^{n+1}: (N,).
+
+        Rows of the (d N + N - 2)-square system, unknowns z = (x^{n+1} flattened, T interior):
+        - tangential force balance at the N-1 first-kind points: tau . P_t [a0 x - M f] = ...;
+        - normal force balance (d - 1 directions) at the N-4 first-kind points;
+        - normal parts of x_ss = x_sss = 0 at both ends, 4 (d - 1) rows (the tangential
+          parts follow from inextensibility; imposing them too makes the system singular);
+        - inextensibility x*_s . x^{n+1}_s = (1 + |x*_s|^2) / 2 at the N-1 points.
+        """
+        n, d = x_star.shape
+        nt, nn = n - 1, n - 4
+        tangent = self.D1 @ x_star
+        mob = self.mobility(x_star, tangent)  # (dN, dN)
+        # node values projected to all collocation points, per component: (d, nt + nn, dN)
+        pm = self.P_tn @ mob.reshape(d, n, d * n)
+        tau_t = self.Pt @ tangent  # (N-1, d), unnormalised: also the linearisation point
+        tau_hat = tau_t / np.sqrt(np.sum(tau_t * tau_t, axis=1))[:, None]
+        nrm_n = _normal_frames(self.Pn @ tangent)  # (d-1, N-4, d)
+        # row functionals psi_r = e_r . P_r M : (R, dN) with R = nt + (d-1) nn
+        psi_t = np.einsum("ra,arJ->rJ", tau_hat, pm[:, :nt])
+        psi_n = np.einsum("kra,arJ->krJ", nrm_n, pm[:, nt:]).reshape((d - 1) * nn, d * n)
+        psi = np.concatenate([psi_t, psi_n], axis=0)
+        phi = np.concatenate(
+            [
+                (tau_hat.T[:, :, None] * self.Pt[None]).transpose(1, 0, 2).reshape(nt, d * n),
+                (nrm_n[..., None] * self.Pn[None, :, None, :]).reshape((d - 1) * nn, d * n),
+            ],
+            axis=0,
+        )  # (R, dN): e_r . P_r (no mobility)
+        ncols = d * n + n - 2
+        nr = nt + (d - 1) * nn
+        a = np.empty((ncols, ncols))
+        b = np.empty(ncols)
+        a[:nr, : d * n] = a0 * phi - (psi.reshape(nr, d, n) @ self.B).reshape(nr, d * n)
+        a[:nr, d * n :] = -psi @ self.tension_force_matrix(tangent)
+        b[:nr] = phi @ history.T.reshape(-1) + psi @ self.gravity_force(d)
+        # free ends
+        nrm_e = _normal_frames(tangent[[0, -1]])  # (d-1, 2, d)
+        nb = 4 * (d - 1)
+        ends = (nrm_e[:, :, None, :, None] * self.end_ops[None, :, :, None, :]).reshape(nb, d * n)
+        a[nr : nr + nb, : d * n] = ends
+        a[nr : nr + nb, d * n :] = 0.0
+        b[nr : nr + nb] = 0.0
+        r0 = nr + nb
+        # inextensibility on the new positions
+        a[r0:, : d * n] = (
+            (tau_t.T[:, :, None] * self.PtD1[None]).transpose(1, 0, 2).reshape(nt, d * n)
+        )
+        a[r0:, d * n :] = 0.0
+        b[r0:] = 0.5 * (1.0 + np.sum(tau_t * tau_t, axis=1))
+        # equilibrate rows (the blocks differ by many orders of magnitude)
+        scale = 1.0 / np.max(np.abs(a), axis=1)
+        a *= scale[:, None]
+        b *= scale
+        _, _, z, info = dgesv(a, b, overwrite_a=1, overwrite_b=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular step matrix (dgesv info = {info})")
+        x_new = z[: d * n].reshape(d, n).T
+        return x_new, self.full_tension(z[d * n :])
+
+    def collocation_strain(self, x: np.ndarray) -> float:
+        """max | |x_s|^2 - 1 | at the N-1 inextensibility points (= |x_s - x*_s|^2 after a step)."""
+        xs = self.PtD1 @ x
+        return float(np.max(np.abs(np.sum(xs * xs, axis=1) - 1.0)))
+
+    def min_mobility_eigenvalue(self, x: np.ndarray) -> float:
+        """Smallest eigenvalue of the symmetric part of the L2-weighted mobility at shape x.
+
+        The continuous operator is symmetric positive in L2; its discrete version
+        A = W^{1/2} M W^{-1/2} (W = Clenshaw-Curtis weights) should have a positive symmetric
+        part. A non-positive value means slender-body theory is not resolved for (eps, N).
+        """
+        n, d = x.shape
+        mob = self.mobility(x)
+        sw = np.sqrt(np.tile(self.cheb.weights, d))
+        a = sw[:, None] * mob / sw[None, :]
+        return float(np.linalg.eigvalsh(0.5 * (a + a.T)).min())
+
+    def length_error(self, x: np.ndarray) -> float:
+        """max_i | |x_s(s_i)| - 1 |."""
+        tangent = self.D1 @ x
+        return float(np.max(np.abs(np.sqrt(np.einsum("ia,ia->i", tangent, tangent)) - 1.0)))
+
+
+def _normal_frames(tangent: np.ndarray) -> np.ndarray:
+    """(d-1, M, d) orthonormal bases of the planes normal to the M vectors tangent: (M, d)."""
+    m, d = tangent.shape
+    t = tangent / np.linalg.norm(tangent, axis=1)[:, None]
+    if d == 2:
+        return np.stack([-t[:, 1], t[:, 0]], axis=1)[None]
+    # first normal: the coordinate axis least aligned with t, made orthogonal to t
+    axis = np.zeros((m, 3))
+    axis[np.arange(m), np.argmin(np.abs(t), axis=1)] = 1.0
+    n1 = axis - np.einsum("ma,ma->m", axis, t)[:, None] * t
+    n1 /= np.linalg.norm(n1, axis=1)[:, None]
+    n2 = np.cross(t, n1)
+    return np.stack([n1, n2])

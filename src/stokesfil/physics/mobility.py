@@ -1,0 +1,135 @@
+"""Slender-body mobility: the matrix M with x_t = M f at the Chebyshev nodes.
+
+Layout: a field on the filament in d dimensions (d = 3, or d = 2 for planar motion) is
+flattened component-major, v[a * N + i] = v_a(s_i); M has shape (d N, d N).
+
+Local operator (model.md section 2):
+    Lambda[f] = c0 (I + x_s x_s) f + 2 (I - x_s x_s) f          (block diagonal).
+
+Non-local finite-part operator:
+    K[f](s) = int_0^1 [ (I + Rh Rh)/|R| f(s') - (I + x_s x_s)(s)/|s - s'| f(s) ] ds'.
+
+Quadrature (product integration, spectrally accurate, no regularisation parameter). Write
+    K[f](s_i) = int_0^1 G_i(s') sgn(s' - s_i) ds',
+    G_i(s')   = [ (I + Rh Rh) |s' - s_i| / |R| f(s') - (I + x_s x_s)_i f(s_i) ] / (s' - s_i),
+which is smooth in s' with the limit G_i(s_i) = (1/2)(x_s x_ss^T + x_ss x_s^T) f + (I + x_s x_s) f'
+at s' = s_i. Interpolating G_i on the nodes and integrating the interpolant exactly against
+sgn(s' - s_i) gives K[f](s_i) = sum_j W_ij G_i(s_j) with W = Chebyshev.sign_weights. Because
+|s_j - s_i| / (s_j - s_i) = sgn, the off-diagonal blocks are simply
+    W_ij sgn(s_j - s_i) (I + Rh Rh)_ij / |R_ij|,
+the diagonal blocks collect -sum_{j != i} W_ij / (s_j - s_i) (I + x_s x_s)_i and
+W_ii (1/2)(x_s x_ss^T + x_ss x_s^T)_i, and the f' term adds W_ii (I + x_s x_s)_i D_ik.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+def local_mobility(tangent: np.ndarray, c0: np.ndarray) -> np.ndarray:
+    """Lambda as a (d N, d N) matrix.
+
+    tangent: (N, d) x_s at the nodes; c0: (N,) local coefficient.
+    """
+    n, d = tangent.shape
+    tt = tangent[:, :, None] * tangent[:, None, :]  # (N, d, d)
+    eye = np.eye(d)
+    blocks = c0[:, None, None] * (eye + tt) + 2.0 * (eye - tt)  # (N, d, d)
+    out = np.zeros((d, n, d, n))
+    idx = np.arange(n)
+    out[:, idx, :, idx] = blocks  # advanced indexing puts the node axis first
+    return out.reshape(d * n, d * n)
+
+
+class FinitePartOperator:
+    """Geometry-independent parts of the finite-part quadrature on a Chebyshev grid."""
+
+    def __init__(self, s: np.ndarray, sign_weights: np.ndarray, derivative: np.ndarray):
+        n = len(s)
+        self.n = n
+        ds = s[None, :] - s[:, None]  # s_j - s_i
+        off = ~np.eye(n, dtype=bool)
+        sgn = np.sign(ds)
+        self.off_weight = np.where(off, sign_weights * sgn, 0.0)  # W_ij sgn(s_j - s_i)
+        inv_ds = np.where(off, 1.0 / np.where(off, ds, 1.0), 0.0)
+        self.sigma = np.sum(sign_weights * inv_ds, axis=1)  # sum_{j!=i} W_ij / (s_j - s_i)
+        self.w_diag = np.diag(sign_weights).copy()  # W_ii
+        self.derivative = derivative
+        self._diag = np.arange(n)
+
+    def matrix(self, x: np.ndarray, tangent: np.ndarray, curvature: np.ndarray) -> np.ndarray:
+        """K as a (d N, d N) matrix.
+
+        x, tangent, curvature: (N, d) centreline, x_s and x_ss at the nodes.
+        """
+        n, d = x.shape
+        out = np.zeros((d * n, d * n))
+        _add_finite_part(
+            out,
+            np.ascontiguousarray(x),
+            np.ascontiguousarray(tangent),
+            np.ascontiguousarray(curvature),
+            self.off_weight,
+            self.sigma,
+            self.w_diag,
+            self.derivative,
+        )
+        return out
+
+    def matrix_reference(
+        self, x: np.ndarray, tangent: np.ndarray, curvature: np.ndarray
+    ) -> np.ndarray:
+        """Pure numpy version of ``matrix`` (same result; used to test the compiled kernel)."""
+        n, d = x.shape
+        idx = self._diag
+        r_vec = x[:, None, :] - x[None, :, :]  # (N, N, d): R_ij = x_i - x_j
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", r_vec, r_vec))
+        dist[idx, idx] = 1.0
+        coef = self.off_weight / dist  # (N, N), zero on the diagonal
+        rh = r_vec / dist[:, :, None]
+        eye = np.eye(d)
+        out = np.einsum("ij,ab->aibj", coef, eye)
+        out += np.einsum("ij,ija,ijb->aibj", coef, rh, rh)
+        tt = tangent[:, :, None] * tangent[:, None, :]
+        i_tt = eye + tt  # (N, d, d)
+        sym = 0.5 * (
+            tangent[:, :, None] * curvature[:, None, :]
+            + curvature[:, :, None] * tangent[:, None, :]
+        )
+        diag = -self.sigma[:, None, None] * i_tt + self.w_diag[:, None, None] * sym
+        out[:, idx, :, idx] += diag
+        out += np.einsum("i,iab,ik->aibk", self.w_diag, i_tt, self.derivative)
+        return out.reshape(d * n, d * n)
+
+
+@numba.njit(cache=True, fastmath=False)
+def _add_finite_part(out, x, tangent, curvature, off_weight, sigma, w_diag, derivative):
+    """Add the finite-part matrix K (layout of the module docstring) to out: (dN, dN)."""
+    n, d = x.shape
+    rh = np.empty(d)
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            r2 = 0.0
+            for a in range(d):
+                rh[a] = x[i, a] - x[j, a]
+                r2 += rh[a] * rh[a]
+            r = np.sqrt(r2)
+            coef = off_weight[i, j] / r
+            for a in range(d):
+                rh[a] /= r
+            for a in range(d):
+                out[a * n + i, a * n + j] += coef
+                for b in range(d):
+                    out[a * n + i, b * n + j] += coef * rh[a] * rh[b]
+        # diagonal block and the derivative term
+        for a in range(d):
+            for b in range(d):
+                itt = tangent[i, a] * tangent[i, b] + (1.0 if a == b else 0.0)
+                sym = 0.5 * (tangent[i, a] * curvature[i, b] + curvature[i, a] * tangent[i, b])
+                out[a * n + i, b * n + i] += -sigma[i] * itt + w_diag[i] * sym
+                wi = w_diag[i] * itt
+                for k in range(n):
+                    out[a * n + i, b * n + k] += wi * derivative[i, k]
