@@ -1,0 +1,305 @@
+"""Command line, end to end through ``python -m stokesfil.cli`` in a temporary folder."""
+
+from __future__ import annotations
+
+import io
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stokesfil.cli import main
+from stokesfil.config import ConfigError
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+
+def _solver_available() -> bool:
+    try:
+        from stokesfil.api import simulate  # noqa: F401
+    except Exception:
+        return False
+    return True
+
+
+needs_solver = pytest.mark.skipif(
+    not _solver_available(), reason="stokesfil.api.simulate (the solver) is not available yet"
+)
+
+
+def _env() -> dict:
+    """Environment for a child Python that imports this checkout of stokesfil."""
+    env = dict(os.environ)
+    paths = [os.path.abspath(p) for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env["PYTHONPATH"] = os.pathsep.join([*paths, str(SRC)])
+    env.pop("COLUMNS", None)
+    return env
+
+
+def _cli(cwd: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "stokesfil.cli", *args],
+        cwd=cwd,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def _assert_usage_error(proc: subprocess.CompletedProcess, cwd: Path, *needles: str) -> None:
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("stokesfil: error:"), proc.stderr
+    assert "Traceback" not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0], proc.stderr
+    assert not list(cwd.rglob("*.h5")), list(cwd.rglob("*.h5"))
+
+
+# --------------------------------------------------------------------------------------------
+# bad input: exit 2, one line on stderr, no file
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["--set", "physics.beta=-1"], ["physics.beta", "-1"]),
+        (["--set", "physics.gravity=yes"], ["physics.gravity"]),
+        (["--set", "numerics.n=200", "-o", "x.h5"], ["numerics.n"]),
+        (["--set", "physics.mobilty=local"], ["physics.mobilty", "physics.mobility"]),
+        (["--set", "run.save_every=9", "--preset", "mf"], ["run.save_every", "run.t_end"]),
+        (["--set", "nonsense"], ["nonsense"]),
+        (["--preset", "xf"], ["xf", "wf", "mf", "hf"]),
+        (["missing.toml"], ["missing.toml"]),
+        (["-o", "nofolder/out.h5"], ["nofolder"]),
+    ],
+)
+def test_run_bad_input(tmp_path, args, needles):
+    _assert_usage_error(_cli(tmp_path, "run", *args), tmp_path, *needles)
+
+
+def test_run_unknown_key_in_toml(tmp_path):
+    (tmp_path / "c.toml").write_text("[physics]\nbeta = 0.01\nmobilty = 'local'\n")
+    proc = _cli(tmp_path, "run", "c.toml")
+    _assert_usage_error(proc, tmp_path, "physics.mobilty", "did you mean physics.mobility?")
+
+
+def test_run_malformed_toml(tmp_path):
+    (tmp_path / "c.toml").write_text("[physics\nbeta = \n")
+    _assert_usage_error(_cli(tmp_path, "run", "c.toml"), tmp_path, "c.toml", "TOML")
+
+
+def test_run_shape_file_with_missing_npy(tmp_path):
+    (tmp_path / "c.toml").write_text('[initial]\nshape = "file"\npath = "shape.npy"\n')
+    _assert_usage_error(_cli(tmp_path, "run", "c.toml"), tmp_path, "initial.path", "shape.npy")
+
+
+def test_run_shape_file_with_bad_npy_via_set(tmp_path):
+    np.save(tmp_path / "flat.npy", np.zeros((5, 2)))
+    proc = _cli(tmp_path, "run", "--set", "initial.shape=file", "--set", "initial.path=flat.npy")
+    _assert_usage_error(proc, tmp_path, "initial.path", "flat.npy")
+
+
+def test_info_missing_file(tmp_path):
+    _assert_usage_error(_cli(tmp_path, "info", "nothere.h5"), tmp_path, "nothere.h5")
+
+
+def test_info_not_a_stokesfil_file(tmp_path):
+    (tmp_path / "notes.txt").write_text("hello\n")
+    proc = _cli(tmp_path, "info", "notes.txt")
+    _assert_usage_error(proc, tmp_path, "notes.txt", "not a stokesfil output file")
+
+
+def test_no_command_and_usage_errors_exit_2(tmp_path, capsys):
+    assert main([]) == 2
+    assert main(["run", "--bogus-flag"]) == 2
+    assert main(["--version"]) == 0
+    capsys.readouterr()
+
+
+# --------------------------------------------------------------------------------------------
+# in process (no solver needed)
+# --------------------------------------------------------------------------------------------
+
+
+def test_info_in_process(tmp_path, capsys):
+    from stokesfil.config import resolve
+    from stokesfil.io import H5Writer
+
+    path = tmp_path / "r.h5"
+    w = H5Writer(path, resolve(), np.linspace(0, 1, 8))
+    w.append(0.0, np.zeros((8, 3)), np.zeros(8), 0.0)
+    w.close("completed", wall_time=0.5)
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "completed" in out and "frames" in out
+
+
+def test_theta_and_summary_from_a_result():
+    from stokesfil.cli import _theta_degrees, summary
+    from stokesfil.result import Result
+
+    s = np.linspace(0.0, 1.0, 8)
+    rod = np.stack([-s, np.zeros(8), np.zeros(8)], axis=1)  # pointing along -x
+    assert _theta_degrees(rod, s) == 180.0
+    rod[:, 1] = -1e-300 * s  # just below the axis: still (-180, 180]
+    assert -180.0 < _theta_degrees(rod, s) <= 180.0
+    up = np.stack([np.zeros(8), s, np.zeros(8)], axis=1)
+    assert _theta_degrees(up, s) == pytest.approx(90.0)
+
+    x = np.stack([np.stack([s, -0.5 * k * np.ones(8), np.zeros(8)], axis=1) for k in range(2)])
+    res = Result(
+        t=np.array([0.0, 0.5]),
+        s=s,
+        x=x,
+        tension=np.zeros((2, 8)),
+        length_error=np.array([0.0, 2e-9]),
+        config={},
+        wall_time=1.25,
+    )
+    text = summary(res, "o.h5")
+    assert "o.h5" in text and "completed" in text and "2.000e-09" in text
+    assert "1.250 s" in text and "0.0000 deg" in text
+    assert "Uy = -1.000000e+00" in text and "Ux = +0.000000e+00" in text
+
+
+class _FakeApi(types.ModuleType):
+    """Stands in for stokesfil.api: records the call, writes frames, or raises."""
+
+    def __init__(self, error: BaseException | None = None, status: str = "completed"):
+        super().__init__("stokesfil.api")
+        self.error, self.status, self.calls = error, status, []
+
+    def simulate(self, config, output=None, progress=None):
+        from stokesfil.io import H5Writer, read
+
+        self.calls.append((config, output, progress))
+        if self.error is not None:
+            raise self.error
+        s = np.linspace(0.0, 1.0, config["numerics"]["n"])
+        with H5Writer(output, config, s) as w:
+            for k in range(3):
+                t = k * config["run"]["save_every"]
+                w.append(t, np.stack([s, -t + 0 * s, 0 * s], axis=1), 0 * s, 0.0)
+                if progress is not None:
+                    progress(t, config["run"]["t_end"])
+            w.close(self.status, "" if self.status == "completed" else "why", 0.1)
+        return read(output)
+
+
+def _run_fake(monkeypatch, tmp_path, fake, *args):
+    monkeypatch.setitem(sys.modules, "stokesfil.api", fake)
+    monkeypatch.chdir(tmp_path)
+    return main(["run", *args])
+
+
+def test_run_with_a_fake_solver(monkeypatch, tmp_path, capsys):
+    fake = _FakeApi()
+    code = _run_fake(monkeypatch, tmp_path, fake, "--set", "numerics.n=16", "--quiet")
+    assert code == 0
+    ((config, output, progress),) = fake.calls
+    assert config["name"] == "mf" and config["numerics"]["n"] == 16
+    assert output == "mf.h5" and progress is None
+    out, err = capsys.readouterr()
+    assert err == ""
+    assert "mf.h5" in out and "completed" in out and "90.0000 deg" not in out
+    assert "Uy = -1.000000e+00" in out
+
+
+def test_run_progress_bar_only_on_a_tty(monkeypatch, tmp_path, capsys):
+    class TTY(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr(sys, "stderr", TTY())
+    fake = _FakeApi()
+    assert _run_fake(monkeypatch, tmp_path, fake, "-o", "a.h5") == 0
+    assert callable(fake.calls[-1][2])
+    assert "t*" in sys.stderr.getvalue()
+    assert _run_fake(monkeypatch, tmp_path, fake, "-o", "b.h5", "--quiet") == 0
+    assert fake.calls[-1][2] is None
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    "fake, code",
+    [
+        (_FakeApi(RuntimeError("matrix is\nsingular")), 1),
+        (_FakeApi(KeyboardInterrupt()), 130),
+        (_FakeApi(status="failed"), 1),
+        (_FakeApi(status="interrupted"), 130),
+        (_FakeApi(ConfigError("numerics.n = 32 is too fine for physics.eps")), 2),
+    ],
+    ids=["raises", "keyboard-interrupt", "returns-failed", "returns-interrupted", "config"],
+)
+def test_run_failures(monkeypatch, tmp_path, capsys, fake, code):
+    assert _run_fake(monkeypatch, tmp_path, fake, "--quiet") == code
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and err.startswith("stokesfil: error:"), err
+    assert "Traceback" not in err
+    if isinstance(fake.error, RuntimeError):
+        assert "RuntimeError: matrix is singular" in err
+    if isinstance(fake.error, ConfigError):
+        assert err == "stokesfil: error: numerics.n = 32 is too fine for physics.eps\n"
+
+
+def test_bad_config_never_reaches_the_solver(monkeypatch, tmp_path, capsys):
+    fake = _FakeApi()
+    assert _run_fake(monkeypatch, tmp_path, fake, "--set", "physics.eps=0") == 2
+    assert fake.calls == []
+    assert "physics.eps" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# with the solver
+# --------------------------------------------------------------------------------------------
+
+_SHORT = ["--set", "run.t_end=0.01", "--set", "run.save_every=0.005", "--set", "numerics.n=16"]
+
+
+@needs_solver
+def test_run_and_info(tmp_path):
+    proc = _cli(tmp_path, "run", "--preset", "mf", *_SHORT, "-o", "out.h5", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    out = proc.stdout
+    for needle in ("out.h5", "completed", "midpoint velocity", "Theta", "length error"):
+        assert needle in out, out
+    assert (tmp_path / "out.h5").is_file()
+
+    info = _cli(tmp_path, "info", "out.h5")
+    assert info.returncode == 0, info.stderr
+    assert "completed" in info.stdout and "frames" in info.stdout
+
+    from stokesfil.io import read
+
+    res = read(tmp_path / "out.h5")
+    assert res.status == "completed"
+    assert res.t[-1] == pytest.approx(0.01) and len(res.t) >= 2
+    assert res.x.shape[1:] == (16, 3)
+    assert res.config["numerics"]["n"] == 16
+
+
+@needs_solver
+def test_run_default_output_name(tmp_path):
+    proc = _cli(tmp_path, "run", *_SHORT, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "mf.h5").is_file()
+    assert sorted(p.name for p in tmp_path.glob("*.h5")) == ["mf.h5"]
+
+
+@needs_solver
+def test_run_config_file_names_the_output(tmp_path):
+    (tmp_path / "myrun.toml").write_text(
+        "[run]\nt_end = 0.01\nsave_every = 0.005\n[numerics]\nn = 16\n"
+    )
+    proc = _cli(tmp_path, "run", "myrun.toml", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "myrun.h5").is_file()

@@ -1,0 +1,230 @@
+"""HDF5 output: round trip, status transitions, killed writers, describe, foreign files."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from stokesfil.config import resolve
+from stokesfil.io import H5Writer, describe, read
+from stokesfil.result import Result
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+N = 8
+
+
+def _env() -> dict:
+    """Environment for a child Python that imports this checkout of stokesfil."""
+    env = dict(os.environ)
+    paths = [os.path.abspath(p) for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env["PYTHONPATH"] = os.pathsep.join([*paths, str(SRC)])
+    return env
+
+
+def _frame(k: int):
+    s = np.linspace(0.0, 1.0, N)
+    x = np.stack([s, np.full(N, -0.1 * k), np.zeros(N)], axis=1)
+    return 0.01 * k, x, np.sin(np.pi * s) * (k + 1), 1e-12 * (k + 1)
+
+
+def _write(path, frames: int = 3, close: bool = True, **close_kw) -> dict:
+    cfg = resolve(preset="mf")
+    w = H5Writer(path, cfg, np.linspace(0.0, 1.0, N))
+    for k in range(frames):
+        w.append(*_frame(k))
+    assert w.n_frames == frames
+    if close:
+        w.close(**close_kw)
+    return cfg
+
+
+def test_round_trip(tmp_path):
+    path = tmp_path / "run.h5"
+    cfg = _write(path, wall_time=1.5)
+    res = read(path)
+    assert isinstance(res, Result)
+    assert res.path == str(path)
+    assert res.config == cfg
+    assert res.status == "completed" and res.reason == "" and res.wall_time == 1.5
+    assert res.t.shape == (3,) and res.x.shape == (3, N, 3) and res.tension.shape == (3, N)
+    np.testing.assert_array_equal(res.s, np.linspace(0.0, 1.0, N))
+    for k in range(3):
+        t, x, tension, err = _frame(k)
+        assert res.t[k] == t and res.length_error[k] == err
+        np.testing.assert_array_equal(res.x[k], x)
+        np.testing.assert_array_equal(res.tension[k], tension)
+    for arr in (res.t, res.s, res.x, res.tension, res.length_error):
+        assert arr.dtype == np.float64
+
+
+def test_file_layout(tmp_path):
+    path = tmp_path / "run.h5"
+    cfg = _write(path)
+    with h5py.File(path, "r") as f:
+        assert json.loads(f.attrs["config"]) == cfg
+        assert f.attrs["config"] == json.dumps(cfg, sort_keys=True)
+        from stokesfil import __version__
+
+        assert f.attrs["stokesfil_version"] == __version__
+        assert f.attrs["created"]
+        for name in ("t", "x", "tension", "length_error"):
+            assert f[name].maxshape[0] is None and f[name].chunks is not None
+            assert f[name].dtype == np.float64
+        assert f["x"].chunks == (1, N, 3)
+        assert f["x"].attrs["dims"] == "time,node,xyz"
+        assert f["x"].attrs["units"] == "L (filament length)"
+        assert f["t"].attrs["units"] == "t* = t |F_G| / (8 pi mu L^2)"
+        assert f["tension"].attrs["units"] == "|F_G|"
+        for name in ("t", "s", "x", "tension", "length_error"):
+            assert f[name].attrs["dims"] and f[name].attrs["units"]
+
+
+def test_status_transitions(tmp_path):
+    path = tmp_path / "run.h5"
+    w = H5Writer(path, resolve(), np.linspace(0, 1, N))
+    assert read(path).status == "running"
+    assert math.isnan(read(path).wall_time)
+    w.append(*_frame(0))
+    w.close("failed", reason="blew up", wall_time=2.0)
+    w.close("completed")  # idempotent: the first close wins
+    res = read(path)
+    assert (res.status, res.reason, res.wall_time) == ("failed", "blew up", 2.0)
+    with pytest.raises(ValueError):
+        w.append(*_frame(1))
+    with pytest.raises(ValueError):
+        H5Writer(tmp_path / "b.h5", resolve(), np.linspace(0, 1, N)).close("done")
+
+
+def test_context_manager_statuses(tmp_path):
+    with H5Writer(tmp_path / "ok.h5", resolve(), np.linspace(0, 1, N)) as w:
+        w.append(*_frame(0))
+    ok = read(tmp_path / "ok.h5")
+    assert ok.status == "completed" and math.isfinite(ok.wall_time)
+
+    with pytest.raises(FloatingPointError):
+        with H5Writer(tmp_path / "bad.h5", resolve(), np.linspace(0, 1, N)) as w:
+            w.append(*_frame(0))
+            raise FloatingPointError("non-finite positions")
+    bad = read(tmp_path / "bad.h5")
+    assert bad.status == "failed" and "non-finite positions" in bad.reason
+    assert len(bad.t) == 1
+
+    with pytest.raises(KeyboardInterrupt):
+        with H5Writer(tmp_path / "int.h5", resolve(), np.linspace(0, 1, N)) as w:
+            w.append(*_frame(0))
+            w.append(*_frame(1))
+            raise KeyboardInterrupt
+    assert read(tmp_path / "int.h5").status == "interrupted"
+    assert len(read(tmp_path / "int.h5").t) == 2
+
+
+def test_append_checks_shapes(tmp_path):
+    w = H5Writer(tmp_path / "a.h5", resolve(), np.linspace(0, 1, N))
+    with pytest.raises(ValueError):
+        w.append(0.0, np.zeros((N + 1, 3)), np.zeros(N), 0.0)
+    with pytest.raises(ValueError):
+        w.append(0.0, np.zeros((N, 3)), np.zeros(N - 1), 0.0)
+    assert w.n_frames == 0
+    w.close()
+    assert len(read(tmp_path / "a.h5").t) == 0
+
+
+def test_missing_parent_folder_is_an_oserror(tmp_path):
+    with pytest.raises(OSError):
+        H5Writer(tmp_path / "nope" / "a.h5", resolve(), np.linspace(0, 1, N))
+
+
+def test_killed_writer_keeps_its_frames(tmp_path):
+    path = tmp_path / "killed.h5"
+    script = textwrap.dedent(
+        f"""
+        import os
+        import numpy as np
+        from stokesfil.config import resolve
+        from stokesfil.io import H5Writer
+        w = H5Writer({str(path)!r}, resolve(), np.linspace(0, 1, {N}))
+        for k in range(3):
+            s = np.linspace(0, 1, {N})
+            w.append(0.01 * k, np.stack([s, np.full({N}, -0.1 * k), 0 * s], 1), s, 0.0)
+        os._exit(0)
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", script], env=_env(), capture_output=True)
+    assert proc.returncode == 0, proc.stderr.decode()
+    res = read(path)
+    assert res.status == "running"
+    assert len(res.t) == 3 and res.x.shape == (3, N, 3)
+    np.testing.assert_allclose(res.t, [0.0, 0.01, 0.02])
+    np.testing.assert_allclose(res.x[2, :, 1], -0.2)
+    text = describe(path)
+    assert "running" in text and "3" in text
+
+
+def test_open_writer_copy_is_readable(tmp_path):
+    path = tmp_path / "open.h5"
+    w = H5Writer(path, resolve(), np.linspace(0, 1, N))
+    for k in range(3):
+        w.append(*_frame(k))
+    shutil.copy(path, tmp_path / "copy.h5")
+    res = read(tmp_path / "copy.h5")  # also readable while the writer holds the original
+    assert res.status == "running" and len(res.t) == 3
+    assert len(read(path).t) == 3
+    w.close()
+
+
+def test_partial_frame_is_truncated(tmp_path):
+    path = tmp_path / "partial.h5"
+    _write(path, frames=3, close=False)
+    with h5py.File(path, "a") as f:  # a frame whose x was written but not its time
+        f["x"].resize(4, axis=0)
+        f["tension"].resize(4, axis=0)
+    res = read(path)
+    assert len(res.t) == 3 and res.x.shape[0] == 3 and res.tension.shape[0] == 3
+
+
+def test_describe(tmp_path):
+    path = tmp_path / "run.h5"
+    _write(path, frames=3, status="interrupted", reason="KeyboardInterrupt", wall_time=0.25)
+    text = describe(path)
+    assert len(text.splitlines()) > 10
+    assert "interrupted" in text and "KeyboardInterrupt" in text
+    assert "frames" in text and " 3" in text
+    assert "physics.beta = 0.0014" in text and 'physics.mobility = "nonlocal"' in text
+    assert "0.25" in text
+    assert "0.02" in text  # last time
+
+
+def test_foreign_files_raise_valueerror(tmp_path):
+    text = tmp_path / "notes.h5"
+    text.write_text("hello\n")
+    with pytest.raises(ValueError, match="not a stokesfil output file") as excinfo:
+        read(text)
+    assert len(str(excinfo.value).splitlines()) == 1 and str(text) in str(excinfo.value)
+
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["data"] = np.arange(3)
+    with pytest.raises(ValueError, match="not a stokesfil output file"):
+        read(other)
+    with pytest.raises(ValueError, match="not a stokesfil output file"):
+        describe(other)
+
+    broken = tmp_path / "broken.h5"
+    _write(broken)
+    with h5py.File(broken, "a") as f:
+        f.attrs["config"] = "{not json"
+    with pytest.raises(ValueError, match="not a stokesfil output file"):
+        read(broken)
+
+    with pytest.raises(FileNotFoundError):
+        read(tmp_path / "missing.h5")
