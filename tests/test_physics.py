@@ -298,3 +298,16 @@ def test_length_error_bounds():
         node_errs.append(worst_node)
     assert node_errs[-1] < 1e-6
     assert node_errs[0] > node_errs[1] > node_errs[2]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("mobility", ["local", "nonlocal"])
+def test_compiled_step_equals_numpy_reference(dim, mobility):
+    m = model(n=20, mobility=mobility, profile="cylinder", beta=2e-3)
+    s = m.s
+    x = np.stack([np.sin(2 * (s - 0.5)) / 2, (1 - np.cos(2 * (s - 0.5))) / 2, 0.3 * s**2], 1)
+    x = x[:, :dim]
+    fast = m.implicit(x, 800.0, 800.0 * x)
+    slow = m.implicit_reference(x, 800.0, 800.0 * x)
+    np.testing.assert_allclose(fast[0], slow[0], atol=1e-11)
+    np.testing.assert_allclose(fast[1], slow[1], atol=1e-9)

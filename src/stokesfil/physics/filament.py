@@ -40,7 +40,7 @@ import numpy as np
 from scipy.linalg.lapack import dgesv
 
 from stokesfil.discretize import Chebyshev
-from stokesfil.physics import profiles
+from stokesfil.physics import kernels, profiles
 from stokesfil.physics.mobility import FinitePartOperator, local_mobility
 
 
@@ -104,6 +104,11 @@ class FilamentModel:
         self.end_ops = np.stack(
             [np.stack([self.D2[0], self.D3[0]]), np.stack([self.D2[-1], self.D3[-1]])]
         )
+        self._gravity = {d: self.gravity_force(d) for d in (2, 3)}
+        self._fp_off = np.zeros((n, n))
+        self._fp_vec = np.zeros(n)
+        for name in ("D1", "D2", "B", "c0", "Pt", "Pn", "PtD1", "end_ops"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=float))
         # T(0) = T(1) = 0: interior unknowns only
         self.D1_int = self.D1[:, 1:-1]
 
@@ -163,7 +168,41 @@ class FilamentModel:
     def implicit(
         self, x_star: np.ndarray, a0: float, history: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Solve one linearly implicit step (see module docstring).
+        """Solve one linearly implicit step (compiled assembly; see ``implicit_reference``).
+
+        x_star: (N, d) extrapolated geometry; a0: coefficient of x^{n+1};
+        history: (N, d) the explicit part h of the time derivative.
+        Returns x^{n+1}: (N, d) and T^{n+1}: (N,).
+        """
+        n, d = x_star.shape
+        fp = self.finite_part
+        mat, rhs = kernels.assemble_step(
+            np.ascontiguousarray(x_star, dtype=float),
+            float(a0),
+            np.ascontiguousarray(history, dtype=float),
+            self.D1,
+            self.D2,
+            self.B,
+            self.c0,
+            self._gravity[d],
+            fp is not None,
+            self._fp_off if fp is None else fp.off_weight,
+            self._fp_vec if fp is None else fp.sigma,
+            self._fp_vec if fp is None else fp.w_diag,
+            self.Pt,
+            self.Pn,
+            self.PtD1,
+            self.end_ops,
+        )
+        _, _, z, info = dgesv(mat, rhs, overwrite_a=1, overwrite_b=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular step matrix (dgesv info = {info})")
+        return z[: d * n].reshape(d, n).T, self.full_tension(z[d * n :])
+
+    def implicit_reference(
+        self, x_star: np.ndarray, a0: float, history: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Solve one linearly implicit step (see module docstring); plain numpy version.
 
         x_star: (N, d) extrapolated geometry; a0: coefficient of x^{n+1};
         history: (N, d) the explicit part h of the time derivative.

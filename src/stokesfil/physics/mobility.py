@@ -103,7 +103,7 @@ class FinitePartOperator:
         return out.reshape(d * n, d * n)
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, error_model="numpy")
 def _add_finite_part(out, x, tangent, curvature, off_weight, sigma, w_diag, derivative):
     """Add the finite-part matrix K (layout of the module docstring) to out: (dN, dN)."""
     n, d = x.shape

@@ -1,0 +1,178 @@
+"""Compiled (numba) assembly of the implicit step system: the hot path of a run.
+
+The functions here compute exactly what ``FilamentModel.implicit_reference`` computes with
+numpy (see physics/filament.py for the equations and the row layout); they exist only to
+remove Python overhead from the time step. Tests check that both agree to round-off.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from stokesfil.physics.mobility import _add_finite_part
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _normal_frames_nb(tangent):
+    """(d-1, M, d) orthonormal bases of the planes normal to tangent: (M, d)."""
+    m, d = tangent.shape
+    out = np.zeros((d - 1, m, d))
+    for r in range(m):
+        norm = 0.0
+        for a in range(d):
+            norm += tangent[r, a] ** 2
+        norm = np.sqrt(norm)
+        if d == 2:
+            out[0, r, 0] = -tangent[r, 1] / norm
+            out[0, r, 1] = tangent[r, 0] / norm
+            continue
+        t = tangent[r] / norm
+        # coordinate axis least aligned with t
+        k = 0
+        for a in range(1, 3):
+            if abs(t[a]) < abs(t[k]):
+                k = a
+        n1 = -t[k] * t
+        n1[k] += 1.0
+        n1 /= np.sqrt(n1[0] ** 2 + n1[1] ** 2 + n1[2] ** 2)
+        out[0, r] = n1
+        out[1, r, 0] = t[1] * n1[2] - t[2] * n1[1]
+        out[1, r, 1] = t[2] * n1[0] - t[0] * n1[2]
+        out[1, r, 2] = t[0] * n1[1] - t[1] * n1[0]
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def local_mobility_nb(tangent, c0):
+    """Lambda as a (d N, d N) matrix (component-major)."""
+    n, d = tangent.shape
+    out = np.zeros((d * n, d * n))
+    for i in range(n):
+        for a in range(d):
+            for b in range(d):
+                tt = tangent[i, a] * tangent[i, b]
+                eye = 1.0 if a == b else 0.0
+                out[a * n + i, b * n + i] = c0[i] * (eye + tt) + 2.0 * (eye - tt)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def assemble_step(
+    x_star,
+    a0,
+    history,
+    d1,
+    d2,
+    bend,
+    c0,
+    gravity,
+    nonlocal_,
+    off_weight,
+    sigma,
+    w_diag,
+    p_t,
+    p_n,
+    pt_d1,
+    end_ops,
+):
+    """System (A, b) of one implicit step; unknowns z = (x^{n+1} component-major, T interior).
+
+    x_star, history: (N, d); d1, d2, bend: (N, N); c0: (N,); gravity: (d N,) flattened
+    weight force; off_weight, sigma, w_diag: finite-part constants; p_t: (N-1, N),
+    p_n: (N-4, N), pt_d1: (N-1, N); end_ops: (2, 2, N) rows of D2, D3 at s = 0 and 1.
+    """
+    n, d = x_star.shape
+    nt = n - 1
+    nn = n - 4
+    dn = d * n
+    ncols = dn + n - 2
+    tangent = np.ascontiguousarray(d1 @ x_star)
+    mob = local_mobility_nb(tangent, c0)
+    if nonlocal_:
+        curvature = np.ascontiguousarray(d2 @ x_star)
+        _add_finite_part(
+            mob, np.ascontiguousarray(x_star), tangent, curvature, off_weight, sigma, w_diag, d1
+        )
+    # directions at the collocation points
+    tau_t = p_t @ tangent  # (N-1, d), unnormalised: linearisation point of the constraint
+    tau_hat = np.empty_like(tau_t)
+    for r in range(nt):
+        norm = 0.0
+        for a in range(d):
+            norm += tau_t[r, a] ** 2
+        norm = np.sqrt(norm)
+        for a in range(d):
+            tau_hat[r, a] = tau_t[r, a] / norm
+    nrm_n = _normal_frames_nb(p_n @ tangent)  # (d-1, N-4, d)
+    ends_t = np.empty((2, d))
+    ends_t[0] = tangent[0]
+    ends_t[1] = tangent[n - 1]
+    nrm_e = _normal_frames_nb(ends_t)  # (d-1, 2, d)
+
+    nr = nt + (d - 1) * nn
+    psi = np.zeros((nr, dn))  # e_r . P_r M
+    phi = np.zeros((nr, dn))  # e_r . P_r
+    for a in range(d):
+        mob_a = np.ascontiguousarray(mob[a * n : (a + 1) * n, :])
+        pm_t = p_t @ mob_a  # (N-1, dN)
+        pm_n = p_n @ mob_a  # (N-4, dN)
+        for r in range(nt):
+            psi[r, :] += tau_hat[r, a] * pm_t[r, :]
+            phi[r, a * n : (a + 1) * n] = tau_hat[r, a] * p_t[r, :]
+        for k in range(d - 1):
+            for r in range(nn):
+                row = nt + k * nn + r
+                psi[row, :] += nrm_n[k, r, a] * pm_n[r, :]
+                phi[row, a * n : (a + 1) * n] = nrm_n[k, r, a] * p_n[r, :]
+
+    mat = np.zeros((ncols, ncols))
+    rhs = np.zeros(ncols)
+    # force-balance rows: a0 phi x - psi (B x + F_T T) = phi h + psi f_g
+    for b in range(d):
+        blk = np.ascontiguousarray(psi[:, b * n : (b + 1) * n]) @ bend
+        for r in range(nr):
+            for j in range(n):
+                mat[r, b * n + j] = a0 * phi[r, b * n + j] - blk[r, j]
+    # F_T: (dN, N-2), F_T[a N + i, j] = D1[i, j + 1] t_{j+1, a}
+    ft = np.empty((dn, n - 2))
+    for a in range(d):
+        for i in range(n):
+            for j in range(n - 2):
+                ft[a * n + i, j] = d1[i, j + 1] * tangent[j + 1, a]
+    mat[:nr, dn:] = -(psi @ ft)
+    hist = np.empty(dn)
+    for a in range(d):
+        for i in range(n):
+            hist[a * n + i] = history[i, a]
+    rhs[:nr] = phi @ hist + psi @ gravity
+    # free ends: normal parts of x_ss = 0, x_sss = 0 at s = 0 and s = 1
+    row = nr
+    for k in range(d - 1):
+        for e in range(2):
+            for op in range(2):
+                for a in range(d):
+                    for j in range(n):
+                        mat[row, a * n + j] = nrm_e[k, e, a] * end_ops[e, op, j]
+                row += 1
+    # inextensibility: x*_s . x^{n+1}_s = (1 + |x*_s|^2) / 2 at the N-1 points
+    for r in range(nt):
+        sq = 0.0
+        for a in range(d):
+            sq += tau_t[r, a] ** 2
+            for j in range(n):
+                mat[row, a * n + j] = tau_t[r, a] * pt_d1[r, j]
+        rhs[row] = 0.5 * (1.0 + sq)
+        row += 1
+    # row equilibration
+    for r in range(ncols):
+        big = 0.0
+        for j in range(ncols):
+            v = abs(mat[r, j])
+            if v > big:
+                big = v
+        inv = 1.0 / big
+        for j in range(ncols):
+            mat[r, j] *= inv
+        rhs[r] *= inv
+    return mat, rhs
