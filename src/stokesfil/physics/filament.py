@@ -6,12 +6,20 @@ Equations (model.md, convention: f = force per length exerted by the filament on
     f   = -(beta_s x_ss)_ss + (T x_s)_s + w e_g,       e_g = (0, -1, 0),
     |x_s| = 1,      free ends: x_ss = x_sss = 0 and T = 0 at s = 0, 1.
 
-Spatial discretisation (Chebyshev-Lobatto nodes, N values per component):
-- position rows by rectangular collocation (Driscoll & Hale): the evolution equation is
-  imposed at the N - 4 first-kind Chebyshev points (through the interpolation matrix P4) and
-  the four free-end conditions x_ss = x_sss = 0 at both ends close each component exactly;
-- tension T has T(0) = T(1) = 0 built in (only the N - 2 interior values are unknowns) and
-  the inextensibility rows are imposed at the N - 2 first-kind points (matrix P2).
+Spatial discretisation (Chebyshev-Lobatto nodes, N values per component; T(0) = T(1) = 0
+built in, so only the N - 2 interior tensions are unknowns). Rows of the implicit step, by
+rectangular collocation (Driscoll & Hale) with the force balance split into the local
+tangential and normal directions of the extrapolated geometry:
+- normal force balance (d - 1 directions) at the N - 4 first-kind Chebyshev points, closed by
+  the normal parts of x_ss = x_sss = 0 at both ends (4 (d - 1) rows);
+- tangential force balance and inextensibility at the N - 1 Chebyshev-Lobatto points of
+  degree N - 2 (ends included).
+Why the split: the tangential parts of x_ss = 0 and x_sss = 0 at a free end follow from
+inextensibility (x_s . x_ss = 0, x_s . x_sss = -|x_ss|^2); imposing them as well makes the
+system singular (rank deficiency 3 for a straight rod). The tangential equation is first
+order in T, so it needs N - 1 rows (N - 2 tensions and one tangential translation), and
+imposing inextensibility up to the ends keeps the end nodes from developing spurious
+tangential modes (with first-kind points only, the highly flexible case went unstable).
 
 Two solves are provided.
 
@@ -39,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
-from stokesfil.discretize import Chebyshev
+from stokesfil.discretize import Chebyshev, lobatto_nodes
 from stokesfil.physics import kernels, profiles
 from stokesfil.physics.mobility import FinitePartOperator, local_mobility
 
@@ -96,7 +104,8 @@ class FilamentModel:
             else None
         )
         self.P2 = cheb.resample_to_gauss(n - 2)  # rate-form tension rows
-        self.Pt = cheb.resample_to_gauss(n - 1)  # tangential rows and inextensibility
+        # tangential rows and inextensibility: the N-1 Lobatto points (ends included)
+        self.Pt = cheb.interpolation_matrix(lobatto_nodes(n - 1))
         self.Pn = cheb.resample_to_gauss(n - 4)  # normal rows (4th order in x)
         self.PtD1 = self.Pt @ self.D1
         self.P_tn = np.vstack([self.Pt, self.Pn])
@@ -209,11 +218,11 @@ class FilamentModel:
         Returns x^{n+1}: (N, d) and T^{n+1}: (N,).
 
         Rows of the (d N + N - 2)-square system, unknowns z = (x^{n+1} flattened, T interior):
-        - tangential force balance at the N-1 first-kind points: tau . P_t [a0 x - M f] = ...;
+        - tangential force balance at the N-1 Lobatto points: tau . P_t [a0 x - M f] = ...;
         - normal force balance (d - 1 directions) at the N-4 first-kind points;
         - normal parts of x_ss = x_sss = 0 at both ends, 4 (d - 1) rows (the tangential
           parts follow from inextensibility; imposing them too makes the system singular);
-        - inextensibility x*_s . x^{n+1}_s = (1 + |x*_s|^2) / 2 at the N-1 points.
+        - inextensibility x*_s . x^{n+1}_s = (1 + |x*_s|^2) / 2 at the N-1 Lobatto points.
         """
         n, d = x_star.shape
         nt, nn = n - 1, n - 4
@@ -267,7 +276,7 @@ class FilamentModel:
         return x_new, self.full_tension(z[d * n :])
 
     def collocation_strain(self, x: np.ndarray) -> float:
-        """max | |x_s|^2 - 1 | at the N-1 inextensibility points (= |x_s - x*_s|^2 after a step)."""
+        """max | |x_s|^2 - 1 | at the N-1 inextensibility points (|x_s - x*_s|^2 after a step)."""
         xs = self.PtD1 @ x
         return float(np.max(np.abs(np.sum(xs * xs, axis=1) - 1.0)))
 
