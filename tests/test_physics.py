@@ -312,3 +312,20 @@ def test_compiled_step_equals_numpy_reference(dim, mobility):
     slow = m.implicit_reference(x, 800.0, 800.0 * x)
     np.testing.assert_allclose(fast[0], slow[0], atol=1e-11)
     np.testing.assert_allclose(fast[1], slow[1], atol=1e-9)
+
+
+def test_convergence_in_n_cylinder_reference_case():
+    """Cylinder (end layers of width ~ end_cap * eps_r): errors fall fast, not geometrically.
+
+    Measured at t* = 0.3 (midpoint vs n = 48): see docs/numerics.md for the observed order.
+    """
+
+    def mid(n):
+        m = model(n=n, profile="cylinder", beta=1.4e-3, eps=2e-3)
+        x = run_frames(m, straight(m.s, 0.0), dt=1e-3, t_end=0.3)[-1][1]
+        return m.cheb.interpolation_matrix(np.array([0.5]))[0] @ x
+
+    ref = mid(48)
+    errs = np.array([np.linalg.norm(mid(n) - ref) for n in (16, 24, 32)])
+    assert np.all(errs[:-1] / errs[1:] > 3.0), errs
+    assert errs[-1] < 1e-3
