@@ -1,0 +1,63 @@
+"""The adaptive variable-step BDF2 stepper."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stokesfil.initial import straight
+from stokesfil.integrate import BDF2Stepper
+from stokesfil.physics.filament import FilamentModel, FilamentParams
+from stokesfil.steppers import AdaptiveBDF2Stepper
+
+
+def _model(n=20, **kw):
+    p = dict(beta=1.4e-3, eps=2e-3, profile="cylinder")
+    p.update(kw)
+    return FilamentModel(FilamentParams(**p), n)
+
+
+def test_rigid_translation_is_exact_and_steps_grow_to_the_maximum():
+    m = _model(profile="spheroid")
+    x0 = straight(m.s, 0.6)[:, :2]
+    st = AdaptiveBDF2Stepper(m, x0, tol=1e-8, dt_initial=1e-4, dt_max=0.02)
+    st.advance_to(0.5)
+    vel, _ = m.instantaneous(x0)
+    np.testing.assert_allclose(st.x, x0 + 0.5 * vel, atol=1e-9)
+    assert st.h_next == pytest.approx(0.02)  # grew to the cap (x''' = 0: no error)
+    assert st.rejected == 0
+
+
+def test_constant_ratio_reproduces_fixed_step_bdf2():
+    m = _model()
+    x0 = straight(m.s, 0.3)[:, :2]
+    fixed = BDF2Stepper(m, x0, 2e-3)
+    adapt = AdaptiveBDF2Stepper(m, x0, tol=np.inf, dt_initial=2e-3, dt_max=2e-3)
+    for _ in range(50):
+        fixed.step()
+        adapt.step()
+    np.testing.assert_allclose(adapt.x, fixed.x, atol=1e-11)
+    assert adapt.t == pytest.approx(0.1)
+
+
+def test_lands_on_frame_times_and_error_falls_with_tolerance():
+    m = _model()
+    x0 = straight(m.s, 0.0)[:, :2]
+    ref = BDF2Stepper(m, x0, 5e-5)
+    for _ in range(6000):
+        ref.step()
+    errors, steps = [], []
+    tols = (1e-4, 1e-5, 1e-6)
+    for tol in tols:
+        st = AdaptiveBDF2Stepper(m, x0, tol=tol, dt_initial=1e-5, dt_max=0.05)
+        for k in range(1, 4):
+            st.advance_to(0.1 * k)
+            assert st.t == 0.1 * k
+        errors.append(np.abs(st.x - ref.x).max())
+        steps.append(st.steps)
+    # measured: errors 8.3e-4, 2.7e-4, 5.5e-5 with 44, 82, 165 steps
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 1e-4
+    # a third-order local error estimate: steps ~ tol^(-1/3)
+    slope = np.polyfit(np.log(tols), np.log(steps), 1)[0]
+    assert -0.45 < slope < -0.25, slope
