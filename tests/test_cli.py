@@ -177,7 +177,7 @@ class _FakeApi(types.ModuleType):
         super().__init__("stokesfil.api")
         self.error, self.status, self.calls = error, status, []
 
-    def simulate(self, config, output=None, progress=None):
+    def simulate(self, config, output=None, progress=None, stop=None):
         from stokesfil.io import H5Writer, read
 
         self.calls.append((config, output, progress))

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from stokesfil.config import (
     DEFAULTS,
+    MAX_FRAMES,
     PRESETS,
     SCHEMA,
     ConfigError,
@@ -22,6 +23,11 @@ from stokesfil.config import (
 )
 
 SECTIONS = {"physics", "initial", "numerics", "run"}
+# safeguards and checkpoint cadence: the same defaults for every preset
+SAFEGUARDS = {
+    "numerics": {"max_length_error": 1e-3, "contact_distance": 2.0, "max_unconverged_steps": 10},
+    "run": {"checkpoint_every": 10, "checkpoint_seconds": 30.0},
+}
 
 
 def _assert_valid(cfg: dict) -> None:
@@ -46,6 +52,12 @@ def _assert_valid(cfg: dict) -> None:
     assert type(nu["dt"]) is float and 0 < nu["dt"] <= r["t_end"]
     assert type(r["t_end"]) is float and r["t_end"] > 0
     assert type(r["save_every"]) is float and 0 < r["save_every"] <= r["t_end"]
+    assert r["t_end"] / r["save_every"] <= MAX_FRAMES
+    assert type(nu["max_length_error"]) is float and 0 < nu["max_length_error"] <= 1
+    assert type(nu["contact_distance"]) is float and 0 <= nu["contact_distance"] <= 100
+    assert type(nu["max_unconverged_steps"]) is int and nu["max_unconverged_steps"] >= 1
+    assert type(r["checkpoint_every"]) is int and r["checkpoint_every"] >= 1
+    assert type(r["checkpoint_seconds"]) is float and r["checkpoint_seconds"] > 0
 
 
 def _one_line_error(excinfo, *needles: str) -> str:
@@ -72,8 +84,8 @@ def test_defaults_are_the_mf_preset():
     }
     assert cfg["physics"]["beta"] == 0.0014 and cfg["physics"]["eps"] == 1e-4
     assert cfg["initial"]["theta0"] == pytest.approx(0.4 * math.pi)
-    assert cfg["numerics"] == {"n": 32, "dt": 1e-3}
-    assert cfg["run"] == {"t_end": 1.5, "save_every": 0.005}
+    assert cfg["numerics"] == {"n": 32, "dt": 1e-3, **SAFEGUARDS["numerics"]}
+    assert cfg["run"] == {"t_end": 1.5, "save_every": 0.005, **SAFEGUARDS["run"]}
 
 
 @pytest.mark.parametrize(
@@ -104,8 +116,8 @@ def test_presets(name, beta, eps, theta0, n, dt, t_end, save_every):
         "curvature": 0.0,
         "path": "",
     }
-    assert cfg["numerics"] == {"n": n, "dt": dt}
-    assert cfg["run"] == {"t_end": t_end, "save_every": save_every}
+    assert cfg["numerics"] == {"n": n, "dt": dt, **SAFEGUARDS["numerics"]}
+    assert cfg["run"] == {"t_end": t_end, "save_every": save_every, **SAFEGUARDS["run"]}
 
 
 def test_resolve_returns_a_new_dict_and_does_not_touch_inputs():
@@ -172,6 +184,18 @@ BAD = [
     ("run", "t_end", 0.0),
     ("run", "save_every", 2.0),  # > t_end
     ("run", "save_every", 0),
+    ("run", "save_every", 1e-7),  # more than MAX_FRAMES frames
+    ("numerics", "max_length_error", 0.0),
+    ("numerics", "max_length_error", 2.0),
+    ("numerics", "max_length_error", float("nan")),
+    ("numerics", "contact_distance", -1.0),
+    ("numerics", "contact_distance", 101.0),
+    ("numerics", "max_unconverged_steps", 0),
+    ("numerics", "max_unconverged_steps", 2.5),
+    ("run", "checkpoint_every", 0),
+    ("run", "checkpoint_every", "10"),
+    ("run", "checkpoint_seconds", 0.0),
+    ("run", "checkpoint_seconds", float("inf")),
 ]
 
 
@@ -247,6 +271,39 @@ def test_bad_top_level_input():
         with pytest.raises(ConfigError) as excinfo:
             resolve({"name": name})
         _one_line_error(excinfo, "name")
+
+
+def test_eps_bound_states_its_reason():
+    with pytest.raises(ConfigError) as excinfo:
+        resolve({"physics": {"eps": 0.2}})
+    _one_line_error(excinfo, "physics.eps", "0.1", "slender-body theory", "O(eps)")
+
+
+def test_frame_count_is_bounded():
+    with pytest.raises(ConfigError) as excinfo:
+        resolve({"run": {"t_end": 100.0, "save_every": 1e-5}})
+    _one_line_error(excinfo, "run.save_every", "1e+07 frames", str(MAX_FRAMES))
+    cfg = resolve({"run": {"t_end": 1.0, "save_every": 1.0 / MAX_FRAMES}})
+    assert cfg["run"]["save_every"] == 1e-6
+
+
+def test_resolve_stored_does_not_read_the_shape_file_and_fills_new_keys(tmp_path):
+    path = tmp_path / "p.npy"
+    s = np.linspace(0.0, 1.0, 5)
+    np.save(path, np.stack([s, s**2, 0 * s], axis=1))
+    cfg = resolve({"initial": {"shape": "file", "path": str(path)}})
+    path.unlink()
+    with pytest.raises(ConfigError, match="not found"):
+        resolve(cfg)
+    from stokesfil.config import resolve_stored
+
+    assert resolve_stored(cfg) == cfg
+    old = {k: dict(v) if isinstance(v, dict) else v for k, v in cfg.items()}
+    del old["numerics"]["max_length_error"], old["run"]["checkpoint_every"]  # an older file
+    again = resolve_stored(old)
+    assert again == cfg and again["name"] == cfg["name"]
+    with pytest.raises(ConfigError, match="physics.beta"):
+        resolve_stored({**old, "physics": {**old["physics"], "beta": -1.0}})
 
 
 # --------------------------------------------------------------------------------------------

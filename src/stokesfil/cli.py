@@ -1,7 +1,9 @@
 """Command line interface: ``stokesfil run`` and ``stokesfil info``.
 
-Exit status: 0 success, 1 the run failed, 2 bad input (configuration, paths, usage),
-130 interrupted.
+Exit status: 0 success, 1 the run failed (a safeguard tripped or an error; the file keeps
+the data and says why), 2 bad input (configuration, paths, usage, a file that cannot be
+resumed; no output file is created), 130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
+An interrupted or killed run continues with ``stokesfil run --resume OUT.h5``.
 """
 
 from __future__ import annotations
@@ -10,12 +12,14 @@ import argparse
 import math
 import os
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 from stokesfil import config as cfgmod
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM
 
 
 def _one_line(text: object) -> str:
@@ -113,7 +117,73 @@ def summary(result, output: str | os.PathLike) -> str:
     return "\n".join(f"{key:<17} : {value}" for key, value in rows)
 
 
+def _frames_text(result) -> str:
+    nt = len(result.t)
+    if nt == 0:
+        return "no frames"
+    return f"{nt} frames (t = {result.t[0]:.6g} .. {result.t[-1]:.6g})"
+
+
+def _finish(result, out: str, stop) -> int:
+    """Print the summary and map the final status to the exit code."""
+    print(summary(result, out), flush=True)
+    if result.status == "completed":
+        return EXIT_OK
+    if result.status == "interrupted":
+        signum = getattr(stop, "signum", None)
+        _error(
+            f"run {result.reason or 'interrupted'}; {_frames_text(result)} and a checkpoint "
+            f"in {out}; continue with: stokesfil run --resume {out}"
+        )
+        return 128 + signum if signum else EXIT_INTERRUPTED
+    _error(
+        f"run {result.status}: {result.reason or 'no reason given'}; "
+        f"{_frames_text(result)} kept in {out}"
+    )
+    return EXIT_FAILED
+
+
+def _solve(call, out: str, bar) -> tuple[object | None, int | None]:
+    """Run ``call(stop)`` with SIGINT/SIGTERM turned into a stop request; (result, code)."""
+    from stokesfil.integrate import stop_on_signals
+    from stokesfil.io import FileInUseError, NotResumable
+
+    code = None
+    result = None
+    stop = None
+    try:
+        with stop_on_signals() as stop:
+            result = call(stop)
+    except KeyboardInterrupt:
+        if os.path.exists(out):
+            _error(f"interrupted; frames saved so far are in {out}; continue with --resume")
+        else:
+            _error("interrupted")
+        code = EXIT_INTERRUPTED
+    except cfgmod.ConfigError as exc:  # e.g. the solver finds n too fine for eps
+        _error(exc)
+        code = EXIT_USAGE
+    except FileInUseError as exc:
+        _error(f"{exc.filename}: {exc.strerror}")
+        code = EXIT_USAGE
+    except NotResumable as exc:
+        _error(exc)
+        code = EXIT_USAGE
+    except Exception as exc:
+        where = f"; frames so far are in {out}" if os.path.exists(out) else ""
+        _error(f"{_exception_message(exc)}{where}")
+        code = EXIT_FAILED
+    finally:
+        if bar is not None:
+            bar.close()
+    if code is not None:
+        return None, code
+    return result, _finish(result, out, stop)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
+    if args.resume is not None:
+        return _cmd_resume(args)
     preset = args.preset
     if args.config is None and preset is None:
         preset = cfgmod.DEFAULT_PRESET
@@ -125,33 +195,50 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
 
     bar, progress = _progress(sys.stderr.isatty() and not args.quiet, config["run"]["t_end"])
-    try:
+
+    def call(stop):
         from stokesfil.api import simulate
 
-        result = simulate(config, output=str(out), progress=progress)
-    except KeyboardInterrupt:
-        if bar is not None:
-            bar.close()
-        _error(f"interrupted; frames saved so far are in {out}")
-        return EXIT_INTERRUPTED
-    except cfgmod.ConfigError as exc:  # e.g. the solver finds n too fine for eps
-        if bar is not None:
-            bar.close()
-        _error(exc)
-        return EXIT_USAGE
-    except Exception as exc:
-        if bar is not None:
-            bar.close()
-        _error(_exception_message(exc))
-        return EXIT_FAILED
-    if bar is not None:
-        bar.close()
+        return simulate(config, output=str(out), progress=progress, stop=stop)
 
-    print(summary(result, out), flush=True)
-    if result.status == "completed":
-        return EXIT_OK
-    _error(f"run {result.status}: {result.reason or 'no reason given'}; frames so far in {out}")
-    return EXIT_INTERRUPTED if result.status == "interrupted" else EXIT_FAILED
+    return _solve(call, str(out), bar)[1]
+
+
+def _cmd_resume(args: argparse.Namespace) -> int:
+    extra = [
+        flag
+        for flag, given in (
+            ("CONFIG.toml", args.config is not None),
+            ("--preset", args.preset is not None),
+            ("--set", bool(args.overrides)),
+            ("-o", args.output is not None),
+        )
+        if given
+    ]
+    if extra:
+        _error(
+            f"--resume takes the configuration and output from the file; "
+            f"do not combine it with {', '.join(extra)}"
+        )
+        return EXIT_USAGE
+    out = args.resume
+    if not os.path.isfile(out):
+        _error(f"{out}: no such file to resume")
+        return EXIT_USAGE
+    try:
+        from stokesfil.io import read
+
+        t_end = float(read(out).config["run"]["t_end"])
+    except Exception:
+        t_end = 1.0  # the resume below reports what is wrong with the file
+    bar, progress = _progress(sys.stderr.isatty() and not args.quiet, t_end)
+
+    def call(stop):
+        from stokesfil.api import resume
+
+        return resume(out, progress=progress, stop=stop)
+
+    return _solve(call, out, bar)[1]
 
 
 # --------------------------------------------------------------------------------------------
@@ -218,6 +305,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="override one setting, e.g. --set physics.mobility=local (repeatable)",
     )
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--resume",
+        metavar="OUT.h5",
+        help="continue an interrupted or killed run from its last checkpoint (configuration "
+        "and output are those of the file; the result is that of an uninterrupted run)",
+    )
 
     info = sub.add_parser("info", help="summarise an output file")
     info.add_argument("path", metavar="OUT.h5")
@@ -237,7 +330,14 @@ def main(argv: list[str] | None = None) -> int:
         _error("a command is required (see stokesfil --help)")
         return EXIT_USAGE
     try:
-        return _COMMANDS[args.command](args)
+        with warnings.catch_warnings():
+            # overflow/invalid-value warnings of numpy: the safeguards report what matters,
+            # and the contract is one line on stderr
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return _COMMANDS[args.command](args)
+    except KeyboardInterrupt:  # before the run installed its handlers (or after)
+        _error("interrupted")
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `stokesfil info out.h5 | head`
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

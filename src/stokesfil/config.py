@@ -5,12 +5,21 @@ The resolved configuration is a nested dict::
     {"name": str,
      "physics":  {"beta", "eps", "mobility", "profile", "weight", "stiffness", "gravity"},
      "initial":  {"shape", "theta0", "curvature", "path"},
-     "numerics": {"n", "dt"},
-     "run":      {"t_end", "save_every"}}
+     "numerics": {"n", "dt", "max_length_error", "contact_distance", "max_unconverged_steps"},
+     "run":      {"t_end", "save_every", "checkpoint_every", "checkpoint_seconds"}}
 
-Layers, lowest first: DEFAULTS (= the ``mf`` preset), a preset from PRESETS, the user
-dict (e.g. a TOML file), then ``"section.key=value"`` override strings. Every bad input
-raises ConfigError with a one-line message naming ``section.key``.
+Layers, lowest first: DEFAULTS (= the ``mf`` preset plus the run safeguards), a preset from
+PRESETS, the user dict (e.g. a TOML file), then ``"section.key=value"`` override strings.
+Every bad input raises ConfigError with a one-line message naming ``section.key``.
+
+Ranges that are physics, not taste: ``physics.eps`` (= D / L) is at most 0.1 because
+slender-body theory has a relative error O(eps) (plus O(eps) end effects), so beyond an
+aspect ratio of 10 the model, not the numerics, is the limit. ``numerics.n`` is in [8, 96],
+the range where the discrete mobility has been verified positive (tests/test_physics.py);
+a too fine n for the given eps is also caught at start (api.check_mobility). The
+safeguards (``numerics.max_length_error``, ``contact_distance``, ``max_unconverged_steps``)
+and the checkpoint cadence (``run.checkpoint_every``, ``checkpoint_seconds``) are described
+in docs/robustness.md.
 """
 
 from __future__ import annotations
@@ -79,7 +88,20 @@ def _merged(base: Mapping, over: Mapping) -> dict:
     return out
 
 
-DEFAULTS: dict = _merged(_COMMON, PRESETS[DEFAULT_PRESET])
+# Run safeguards and checkpoint cadence (docs/robustness.md); no preset changes them.
+_SAFEGUARDS: dict = {
+    "numerics": {
+        "max_length_error": 1e-3,
+        "contact_distance": 2.0,
+        "max_unconverged_steps": 10,
+    },
+    "run": {"checkpoint_every": 10, "checkpoint_seconds": 30.0},
+}
+
+#: Largest number of saved frames a run may ask for (run.t_end / run.save_every).
+MAX_FRAMES = 1_000_000
+
+DEFAULTS: dict = _merged(_merged(_COMMON, _SAFEGUARDS), PRESETS[DEFAULT_PRESET])
 
 
 class ConfigError(ValueError):
@@ -158,7 +180,11 @@ def _enum(*choices: str) -> _Field:
 SCHEMA: dict[str, dict[str, _Field]] = {
     "physics": {
         "beta": _Field("float", "a number > 0", lambda v: v > 0),
-        "eps": _Field("float", "a number in (0, 0.1]", lambda v: 0 < v <= 0.1),
+        "eps": _Field(
+            "float",
+            "a number in (0, 0.1] (slender-body theory has an O(eps) error)",
+            lambda v: 0 < v <= 0.1,
+        ),
         "mobility": _enum("nonlocal", "local"),
         "profile": _enum("cylinder", "spheroid"),
         "weight": _enum("uniform", "area"),
@@ -181,10 +207,31 @@ SCHEMA: dict[str, dict[str, _Field]] = {
     "numerics": {
         "n": _Field("int", "an integer in [8, 96]", lambda v: 8 <= v <= 96),
         "dt": _Field("float", "a number in (0, run.t_end]", lambda v: v > 0),
+        "max_length_error": _Field(
+            "float", "a number in (0, 1] (largest allowed max | |x_s| - 1 |)", lambda v: 0 < v <= 1
+        ),
+        "contact_distance": _Field(
+            "float",
+            "a number in [0, 100] (self-contact distance in diameters, 0 = no check)",
+            lambda v: 0 <= v <= 100,
+        ),
+        "max_unconverged_steps": _Field(
+            "int",
+            "an integer in [1, 1000000] (consecutive steps whose geometry iteration fails)",
+            lambda v: 1 <= v <= 1_000_000,
+        ),
     },
     "run": {
         "t_end": _Field("float", "a number > 0", lambda v: v > 0),
         "save_every": _Field("float", "a number in (0, run.t_end]", lambda v: v > 0),
+        "checkpoint_every": _Field(
+            "int",
+            "an integer in [1, 1000000] (saved frames between checkpoints)",
+            lambda v: 1 <= v <= 1_000_000,
+        ),
+        "checkpoint_seconds": _Field(
+            "float", "a number > 0 (wall-clock seconds between checkpoints)", lambda v: v > 0
+        ),
     },
 }
 
@@ -311,13 +358,20 @@ def load_initial_path(path: str | os.PathLike) -> np.ndarray:
     arr = arr.astype(np.float64)
     if not np.all(np.isfinite(arr)):
         raise ConfigError(f"{label}: contains non-finite values")
-    if not np.any(np.linalg.norm(np.diff(arr, axis=0), axis=1) > 0):
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = np.linalg.norm(np.diff(arr, axis=0), axis=1)
+    if not np.all(np.isfinite(steps)) or np.sum(steps) > 1e150:
+        raise ConfigError(f"{label}: coordinates too large (at most about 1e150)")
+    if not np.any(steps > 0):
         raise ConfigError(f"{label}: all points coincide")
     return arr
 
 
-def _validate(cfg: dict, path_base: str | None) -> dict:
-    """Type-convert and check every field and the cross-field constraints."""
+def _validate(cfg: dict, path_base: str | None, check_files: bool = True) -> dict:
+    """Type-convert and check every field and the cross-field constraints.
+
+    check_files=False skips reading ``initial.path`` (resuming a run does not need it).
+    """
     out: dict = {}
     for section, fields in SCHEMA.items():
         out[section] = {
@@ -332,8 +386,14 @@ def _validate(cfg: dict, path_base: str | None) -> dict:
                 f"{name} = {_fmt(value)}: must be a number in (0, run.t_end] "
                 f"(run.t_end = {_fmt(t_end)})"
             )
+    frames = t_end / out["run"]["save_every"]
+    if frames > MAX_FRAMES:
+        raise ConfigError(
+            f"run.save_every = {_fmt(out['run']['save_every'])}: gives {frames:.3g} frames "
+            f"for run.t_end = {_fmt(t_end)}; at most {MAX_FRAMES} frames per run"
+        )
     initial = out["initial"]
-    if initial["shape"] == "file":
+    if initial["shape"] == "file" and check_files:
         raw = initial["path"]
         if not raw.strip():
             raise ConfigError('initial.path = "": required when initial.shape = "file"')
@@ -356,6 +416,7 @@ def _resolve(
     overrides: list[str] | None,
     base_dir: str | os.PathLike | None,
     fallback_name: str,
+    check_files: bool = True,
 ) -> dict:
     cfg = copy.deepcopy(DEFAULTS)
     name: str | None = None
@@ -387,7 +448,7 @@ def _resolve(
             cfg[section][key] = value
             if (section, key) == ("initial", "path"):
                 path_base = None  # --set paths are relative to the working directory
-    out = _validate(cfg, path_base)
+    out = _validate(cfg, path_base, check_files)
     return {"name": name if name is not None else fallback_name, **out}
 
 
@@ -406,6 +467,22 @@ def resolve(
     """
     return _resolve(
         user, preset=preset, overrides=overrides, base_dir=base_dir, fallback_name="run"
+    )
+
+
+def resolve_stored(config: object) -> dict:
+    """Re-validate a configuration read back from an output file (for resuming a run).
+
+    Like ``resolve(config)``, but ``initial.path`` is not read again (the run state comes
+    from the file's checkpoint), and keys added since the file was written get defaults.
+    """
+    return _resolve(
+        config,
+        preset=None,
+        overrides=None,
+        base_dir=None,
+        fallback_name="run",
+        check_files=False,
     )
 
 
@@ -448,6 +525,7 @@ def from_source(
 __all__ = [
     "DEFAULTS",
     "DEFAULT_PRESET",
+    "MAX_FRAMES",
     "PRESETS",
     "SCHEMA",
     "ConfigError",
@@ -457,4 +535,5 @@ __all__ = [
     "parse_override",
     "parse_value",
     "resolve",
+    "resolve_stored",
 ]
