@@ -84,19 +84,20 @@ def test_defaults_are_the_mf_preset():
     }
     assert cfg["physics"]["beta"] == 0.0014 and cfg["physics"]["eps"] == 1e-4
     assert cfg["initial"]["theta0"] == pytest.approx(0.4 * math.pi)
-    assert cfg["numerics"] == {"n": 32, "dt": 1e-3, **SAFEGUARDS["numerics"]}
-    assert cfg["run"] == {"t_end": 1.5, "save_every": 0.005, **SAFEGUARDS["run"]}
+    assert cfg["numerics"] == {**PRESETS["mf"]["numerics"], **SAFEGUARDS["numerics"]}
+    assert cfg["run"] == {**PRESETS["mf"]["run"], **SAFEGUARDS["run"]}
 
 
 @pytest.mark.parametrize(
-    "name, beta, eps, theta0, n, dt, t_end, save_every",
+    "name, beta, eps, theta0",
     [
-        ("wf", 0.02, 0.01, 63 * math.pi / 64, 24, 2e-3, 4.0, 0.02),
-        ("mf", 0.0014, 1e-4, 0.4 * math.pi, 32, 1e-3, 1.5, 0.005),
-        ("hf", 5.4e-5, 2e-5, 0.4 * math.pi, 40, 2.5e-4, 1.5, 0.002),
+        ("wf", 0.02, 0.01, 63 * math.pi / 64),
+        ("mf", 0.0014, 1e-4, 0.4 * math.pi),
+        ("hf", 5.4e-5, 2e-5, 0.4 * math.pi),
     ],
 )
-def test_presets(name, beta, eps, theta0, n, dt, t_end, save_every):
+def test_presets(name, beta, eps, theta0):
+    """The seed's physics exactly; the numerics (tuned for convergence) from PRESETS."""
     cfg = resolve(preset=name)
     _assert_valid(cfg)
     assert cfg["name"] == name
@@ -116,8 +117,10 @@ def test_presets(name, beta, eps, theta0, n, dt, t_end, save_every):
         "curvature": 0.0,
         "path": "",
     }
-    assert cfg["numerics"] == {"n": n, "dt": dt, **SAFEGUARDS["numerics"]}
-    assert cfg["run"] == {"t_end": t_end, "save_every": save_every, **SAFEGUARDS["run"]}
+    numerics = PRESETS[name]["numerics"]
+    assert cfg["numerics"] == {**numerics, **SAFEGUARDS["numerics"]}
+    assert set(numerics) == {"n", "dt", "tol"}
+    assert cfg["run"] == {**PRESETS[name]["run"], **SAFEGUARDS["run"]}
 
 
 def test_resolve_returns_a_new_dict_and_does_not_touch_inputs():

@@ -527,3 +527,42 @@ def test_contact_monitor_agrees_with_brute_force():
         else:
             outcomes["band"] += 1
     assert outcomes["contact"] >= 8 and outcomes["clear"] >= 8, outcomes
+
+
+# --------------------------------------------------------------------------------------------
+# the adaptive stepper: state round trip and bitwise resume
+# --------------------------------------------------------------------------------------------
+
+CFG_ADAPTIVE = {**CFG, "numerics": {"n": 16, "dt": 5e-3, "tol": 1e-6}}
+
+
+def test_adaptive_state_round_trip_continues_bit_for_bit():
+    from stokesfil.integrate import AdaptiveBDF2Stepper
+
+    m = _model()
+    x0 = arc(m.s, 0.3, 2.0)[:, :2]
+    a = AdaptiveBDF2Stepper(m, x0, tol=1e-6, dt_initial=1e-5, dt_max=5e-3)
+    for _ in range(5):
+        a.step()
+    b = AdaptiveBDF2Stepper.from_state(m, a.state_dict())
+    for _ in range(6):
+        a.step()
+        b.step()
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.x_prev2, b.x_prev2)
+    assert (a.t, a.steps, a.h_next, a.rejected) == (b.t, b.steps, b.h_next, b.rejected)
+
+
+def test_adaptive_run_lands_on_frames_and_resumes_bitwise(tmp_path):
+    ref_path = tmp_path / "ref.h5"
+    ref = simulate(CFG_ADAPTIVE, output=ref_path)
+    assert ref.status == "completed" and ref.stats["adaptive"]
+    np.testing.assert_array_equal(ref.t, np.r_[np.arange(12) * 0.01, 0.12])
+    assert ref.stats["steps"] != 120  # really variable steps
+    for steps in (3, 17):
+        path = tmp_path / f"run{steps}.h5"
+        first = simulate(CFG_ADAPTIVE, output=path, stop=StopAfter(steps))
+        assert first.status == "interrupted"
+        final = resume(path)
+        assert final.status == "completed"
+        _assert_same_file(ref_path, path)
+        assert final.stats["steps"] == ref.stats["steps"]

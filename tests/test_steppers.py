@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from stokesfil.initial import straight
-from stokesfil.integrate import BDF2Stepper
+from stokesfil.integrate import AdaptiveBDF2Stepper, BDF2Stepper
 from stokesfil.physics.filament import FilamentModel, FilamentParams
-from stokesfil.steppers import AdaptiveBDF2Stepper
 
 
 def _model(n=20, **kw):

@@ -244,7 +244,7 @@ def _resume(
             raise ResumeError(f"{path}: no usable checkpoint (written by an older version?)")
         model = build_model(cfg)
         nu, run_cfg = cfg["numerics"], cfg["run"]
-        plan = integrate.StepPlan.make(nu["dt"], run_cfg["t_end"], run_cfg["save_every"])
+        plan = integrate.StepPlan.make(nu["dt"], run_cfg["t_end"], run_cfg["save_every"], nu["tol"])
         try:
             integrate.restore(model, state, plan)
         except (ValueError, KeyError, TypeError) as exc:
@@ -326,6 +326,7 @@ def _execute(
             checkpoint_every=run_cfg["checkpoint_every"],
             checkpoint_seconds=run_cfg["checkpoint_seconds"],
             stop=stop,
+            tol=cfg["numerics"]["tol"],
         )
     except KeyboardInterrupt:
         _close_quietly(writer, "interrupted", "KeyboardInterrupt")

@@ -5,7 +5,8 @@ The resolved configuration is a nested dict::
     {"name": str,
      "physics":  {"beta", "eps", "mobility", "profile", "weight", "stiffness", "gravity"},
      "initial":  {"shape", "theta0", "curvature", "path"},
-     "numerics": {"n", "dt", "max_length_error", "contact_distance", "max_unconverged_steps"},
+     "numerics": {"n", "dt", "tol", "max_length_error", "contact_distance",
+                  "max_unconverged_steps"},
      "run":      {"t_end", "save_every", "checkpoint_every", "checkpoint_seconds"}}
 
 Layers, lowest first: DEFAULTS (= the ``mf`` preset plus the run safeguards), a preset from
@@ -58,21 +59,21 @@ PRESETS: dict[str, dict] = {
     "wf": {
         "physics": {"beta": 0.02, "eps": 0.01},
         "initial": {"theta0": 63 * math.pi / 64},
-        "numerics": {"n": 24, "dt": 2e-3},
+        "numerics": {"n": 24, "dt": 2e-3, "tol": 0.0},
         "run": {"t_end": 4.0, "save_every": 0.02},
     },
     # moderately flexible (the default)
     "mf": {
         "physics": {"beta": 0.0014, "eps": 1e-4},
         "initial": {"theta0": 0.4 * math.pi},
-        "numerics": {"n": 32, "dt": 1e-3},
+        "numerics": {"n": 40, "dt": 1e-3, "tol": 0.0},
         "run": {"t_end": 1.5, "save_every": 0.005},
     },
     # highly flexible
     "hf": {
         "physics": {"beta": 5.4e-5, "eps": 2e-5},
         "initial": {"theta0": 0.4 * math.pi},
-        "numerics": {"n": 40, "dt": 2.5e-4},
+        "numerics": {"n": 64, "dt": 2e-3, "tol": 1e-5},
         "run": {"t_end": 1.5, "save_every": 0.002},
     },
 }
@@ -207,6 +208,12 @@ SCHEMA: dict[str, dict[str, _Field]] = {
     "numerics": {
         "n": _Field("int", "an integer in [8, 96]", lambda v: 8 <= v <= 96),
         "dt": _Field("float", "a number in (0, run.t_end]", lambda v: v > 0),
+        "tol": _Field(
+            "float",
+            "a number in [0, 0.01] (local error tolerance of the adaptive step, in L; "
+            "0 = fixed step dt)",
+            lambda v: 0 <= v <= 0.01,
+        ),
         "max_length_error": _Field(
             "float", "a number in (0, 1] (largest allowed max | |x_s| - 1 |)", lambda v: 0 < v <= 1
         ),

@@ -285,19 +285,48 @@ class ContactMonitor:
 
 @dataclass
 class StepPlan:
-    """Fixed-step plan: dt actually used, steps between frames, number of frames after t=0."""
+    """Step plan: frames on the grid k * save_every (k = 1 .. n_frames, the last at t_end).
+
+    Fixed step (tol = 0): dt actually used and steps between frames. Adaptive (tol > 0): dt is
+    the largest step allowed, the steps between frames vary (steps_per_frame is 0).
+    """
 
     dt: float
     steps_per_frame: int
     n_frames: int
     save_every: float
+    tol: float = 0.0
+    t_end: float = math.nan
 
     @classmethod
-    def make(cls, dt: float, t_end: float, save_every: float) -> StepPlan:
+    def make(cls, dt: float, t_end: float, save_every: float, tol: float = 0.0) -> StepPlan:
         n_frames = max(1, math.ceil(t_end / save_every - 1e-9))
         save = t_end / n_frames
+        if tol > 0.0:
+            return cls(
+                dt=min(dt, save),
+                steps_per_frame=0,
+                n_frames=n_frames,
+                save_every=save,
+                tol=tol,
+                t_end=t_end,
+            )
         per = max(1, math.ceil(save / dt - 1e-9))
-        return cls(dt=save / per, steps_per_frame=per, n_frames=n_frames, save_every=save)
+        return cls(
+            dt=save / per, steps_per_frame=per, n_frames=n_frames, save_every=save, t_end=t_end
+        )
+
+    def frame_time(self, k: int) -> float:
+        """Time of frame k (frame n_frames is exactly t_end)."""
+        return self.t_end if k == self.n_frames else k * self.save_every
+
+    def stepper(self, model: FilamentModel, x0: np.ndarray):
+        """A new stepper for this plan starting from x0: (N, d) at t = 0."""
+        if self.tol > 0.0:
+            return AdaptiveBDF2Stepper(
+                model, x0, tol=self.tol, dt_initial=1e-3 * self.dt, dt_max=self.dt
+            )
+        return BDF2Stepper(model, x0, self.dt)
 
 
 class BDF2Stepper:
@@ -353,6 +382,14 @@ class BDF2Stepper:
                 f"numerics.max_unconverged_steps = {limit}) at t = {self.t:.6g}"
             )
 
+    def step_towards(self, t_target: float) -> None:
+        """One step (the plan makes the frame times whole numbers of steps)."""
+        self.step()
+
+    def reached(self, t_target: float, frame: int, plan: StepPlan) -> bool:
+        """True when frame ``frame`` (time t_target) has been reached: counted in steps."""
+        return self.steps == frame * plan.steps_per_frame
+
     def state_dict(self) -> dict[str, Any]:
         """Complete state (copies): arrays x, x_prev (None before the first step), tension,
         and scalars scheme, t, dt, steps, solves, strain, refusals."""
@@ -398,16 +435,272 @@ class BDF2Stepper:
 
 
 # --------------------------------------------------------------------------------------------
+# Adaptive stepper
+# --------------------------------------------------------------------------------------------
+
+ADAPTIVE_NOTES = """Adaptive variable-step BDF2 with local error control.
+
+Scheme (all linear terms implicit, geometry extrapolated, see integrate.py and
+physics/filament.py): with steps h = t_{n+1} - t_n, h_p = t_n - t_{n-1}, w = h / h_p,
+
+    a0 x^{n+1} - h_n = M(x*) f^{n+1},       a0  = (1 + 2w) / ((1 + w) h),
+                                            h_n = (1 + w)/h x^n - w^2 / ((1 + w) h) x^{n-1},
+    x* = (1 + w) x^n - w x^{n-1}            (linear extrapolation),
+
+which is the derivative at t_{n+1} of the quadratic through (t_{n-1}, t_n, t_{n+1}); it
+reduces to the constant-step BDF2 for w = 1 and is zero-stable for w < 1 + sqrt(2) (the
+controller keeps w <= 2).
+
+Local error estimate (Milne's device, derived for variable steps). For the exact solution
+the quadratic interpolant's derivative at t_{n+1} is off by x''' h (h + h_p) / 6, so the
+BDF2 local error is   E_c = x''' h^2 (h + h_p)^2 / (6 (2h + h_p))   (= 2/9 h^3 x''' for
+w = 1). The quadratic extrapolation through (t_{n-2}, t_{n-1}, t_n) to t_{n+1} has the
+error of opposite sign   E_p = x''' h (h + h_p) (h + h_p + h_pp) / 6.   Hence
+
+    err = E_c / (E_c + E_p) * max | x^{n+1} - x_pred |           (2/11 for constant steps).
+
+A step is accepted when err <= tol (absolute, in units of L, max over nodes and
+components), and the next step is h * clip(0.9 (tol / err)^(1/3), 0.2, 2). A step whose
+geometry iteration does not reach the strain tolerance is rejected and halved too. The very
+first step is backward Euler with a small step h0 (no estimate); the second is BDF2 without
+estimate (no quadratic predictor yet); from the third on every step is controlled.
+"""
+
+
+class AdaptiveBDF2Stepper:
+    """Variable-step BDF2 with local error control; positions (N, d).
+
+    Scheme, error estimate and controller: see ``ADAPTIVE_NOTES`` in this module. Use
+    ``advance_to(t)`` (or ``step_towards``) to reach a time exactly.
+    """
+
+    scheme = "bdf2-adaptive"
+
+    strain_tol = 1e-8
+    max_geometry_iterations = 4
+    max_ratio = 2.0
+    min_ratio = 0.2
+    safety = 0.9
+    max_rejections = 20  # in a row (a run sets it from numerics.max_unconverged_steps)
+
+    def __init__(
+        self,
+        model: FilamentModel,
+        x0: np.ndarray,
+        *,
+        tol: float,
+        dt_initial: float,
+        dt_max: float,
+        dt_min: float = 1e-12,
+        t0: float = 0.0,
+    ):
+        self.model = model
+        self.tol = float(tol)
+        self.dt_max = float(dt_max)
+        self.dt_min = float(dt_min)
+        self.t = float(t0)
+        self.x = np.array(x0, dtype=float)
+        self.x_prev: np.ndarray | None = None
+        self.x_prev2: np.ndarray | None = None
+        self.h_prev = 0.0
+        self.h_prev2 = 0.0
+        self.h_next = min(float(dt_initial), self.dt_max)
+        self.tension = model.instantaneous(self.x)[1]
+        self.steps = 0
+        self.rejected = 0
+        self.solves = 0
+        self.last_error = 0.0
+        self.h_min_used = np.inf
+        self.h_max_used = 0.0
+
+    # ---------------------------------------------------------------------------------
+    def _solve(self, h: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """One attempted step of size h: (x^{n+1}, T^{n+1}, geometry converged)."""
+        model = self.model
+        if self.x_prev is None:
+            a0, history, x_star = 1.0 / h, self.x / h, self.x
+        else:
+            w = h / self.h_prev
+            a0 = (1.0 + 2.0 * w) / ((1.0 + w) * h)
+            history = ((1.0 + w) / h) * self.x - (w * w / ((1.0 + w) * h)) * self.x_prev
+            x_star = (1.0 + w) * self.x - w * self.x_prev
+        converged = False
+        for _ in range(self.max_geometry_iterations + 1):
+            x_new, tension = model.implicit(x_star, a0, history)
+            self.solves += 1
+            if model.collocation_strain(x_new) <= self.strain_tol:
+                converged = True
+                break
+            x_star = x_new
+        return x_new, tension, converged
+
+    def _error(self, h: float, x_new: np.ndarray) -> float:
+        """Estimated local error of the BDF2 step (0 when no quadratic predictor exists)."""
+        if self.x_prev2 is None:
+            return 0.0
+        hp, hpp = self.h_prev, self.h_prev2
+        # quadratic extrapolation through (t-hp-hpp, t-hp, t) to t+h (Lagrange form)
+        t2, t1, t0, tn = -(hp + hpp), -hp, 0.0, h
+        l0 = (tn - t1) * (tn - t2) / ((t0 - t1) * (t0 - t2))
+        l1 = (tn - t0) * (tn - t2) / ((t1 - t0) * (t1 - t2))
+        l2 = (tn - t0) * (tn - t1) / ((t2 - t0) * (t2 - t1))
+        x_pred = l0 * self.x + l1 * self.x_prev + l2 * self.x_prev2
+        e_c = h * h * (h + hp) ** 2 / (6.0 * (2.0 * h + hp))
+        e_p = h * (h + hp) * (h + hp + hpp) / 6.0
+        return float(e_c / (e_c + e_p) * np.max(np.abs(x_new - x_pred)))
+
+    def step(self, h_limit: float = np.inf) -> float:
+        """Take one accepted step of size <= h_limit; return the step size used."""
+        rejections = 0
+        proposal = self.h_next
+        h = min(proposal, h_limit)
+        landing = h < proposal
+        while True:
+            if h < self.dt_min:
+                raise StepRefused(
+                    f"time step fell below {self.dt_min:g} at t = {self.t:.6g} "
+                    f"(estimated error {self.last_error:.3g}, tolerance {self.tol:g})"
+                )
+            if self.x_prev is not None:
+                h = min(h, (1.0 + np.sqrt(2.0) - 1e-3) * self.h_prev)  # zero-stability
+            x_new, tension, converged = self._solve(h)
+            err = self._error(h, x_new) if converged else np.inf
+            finite = bool(np.all(np.isfinite(x_new)))
+            if converged and finite and err <= self.tol:
+                break
+            rejections += 1
+            self.rejected += 1
+            self.last_error = err
+            if rejections > self.max_rejections:
+                raise StepRefused(
+                    f"{rejections} step rejections in a row at t = {self.t:.6g} "
+                    f"(h = {h:.3g}, estimated error {err:.3g}, tolerance {self.tol:g})"
+                )
+            if np.isfinite(err) and err > 0:
+                h *= max(self.min_ratio, self.safety * (self.tol / err) ** (1.0 / 3.0))
+            else:
+                h *= 0.5
+        # accept
+        self.last_error = err
+        self.x_prev2, self.x_prev, self.x = self.x_prev, self.x, x_new
+        self.h_prev2, self.h_prev = self.h_prev, h
+        self.tension = tension
+        self.t += h
+        self.steps += 1
+        self.h_min_used = min(self.h_min_used, h)
+        self.h_max_used = max(self.h_max_used, h)
+        if self.x_prev2 is None:  # start-up: grow gently until the estimate is available
+            factor = self.max_ratio
+        elif err == 0.0:
+            factor = self.max_ratio
+        else:
+            factor = min(
+                self.max_ratio,
+                max(self.min_ratio, self.safety * (self.tol / err) ** (1.0 / 3.0)),
+            )
+        self.h_next = min(self.dt_max, h * factor)
+        if landing and rejections == 0:  # shortened only to land on a frame time
+            self.h_next = min(self.dt_max, max(self.h_next, proposal))
+        return h
+
+    def step_towards(self, t_target: float) -> None:
+        """One accepted step towards t_target, never past it (lands on it exactly)."""
+        remaining = t_target - self.t
+        h = self.h_next
+        if remaining <= h * (1.0 + 1e-9):
+            h = remaining
+        elif remaining < 2.0 * h:
+            h = 0.5 * remaining  # two equal steps rather than a long and a tiny one
+        self.step(h_limit=h)
+        if t_target - self.t <= 1e-12 * max(1.0, abs(t_target)):
+            self.t = float(t_target)
+
+    def reached(self, t_target: float, frame: int, plan: StepPlan) -> bool:
+        """True when the frame time t_target has been reached."""
+        return self.t == t_target
+
+    def advance_to(self, t_target: float) -> None:
+        """Step until t == t_target exactly (the last steps are shortened to land on it)."""
+        while not self.t == t_target:
+            self.step_towards(t_target)
+
+    _arrays = ("x", "x_prev", "x_prev2", "tension")
+    _scalars = (
+        "t",
+        "tol",
+        "dt_max",
+        "dt_min",
+        "h_prev",
+        "h_prev2",
+        "h_next",
+        "steps",
+        "rejected",
+        "solves",
+        "last_error",
+        "h_min_used",
+        "h_max_used",
+        "max_rejections",
+    )
+
+    def state_dict(self) -> dict[str, Any]:
+        """Complete state (copies): positions x^n, x^{n-1}, x^{n-2} (None before enough
+        steps), tension, step sizes and counters."""
+        state: dict[str, Any] = {"scheme": self.scheme}
+        for name in self._scalars:
+            state[name] = getattr(self, name)
+        for name in self._arrays:
+            value = getattr(self, name)
+            state[name] = None if value is None else value.copy()
+        return state
+
+    @classmethod
+    def from_state(cls, model: FilamentModel, state: dict) -> AdaptiveBDF2Stepper:
+        """A stepper continuing exactly from ``state_dict()`` output (extra keys ignored)."""
+        if state.get("scheme") != cls.scheme:
+            raise ValueError(f"state of scheme {state.get('scheme')!r}, expected {cls.scheme!r}")
+        self = cls.__new__(cls)
+        self.model = model
+        x = np.array(state["x"], dtype=float)
+        if x.ndim != 2 or x.shape[0] != model.n or x.shape[1] not in (2, 3):
+            raise ValueError(f"state x has shape {x.shape}, expected ({model.n}, 2 or 3)")
+        for name in cls._arrays:
+            value = state.get(name)
+            if value is not None:
+                value = np.array(value, dtype=float)
+                expected = (model.n,) if name == "tension" else x.shape
+                if value.shape != expected:
+                    raise ValueError(f"state {name} has shape {value.shape}, expected {expected}")
+            setattr(self, name, value)
+        for name in cls._scalars:
+            value = state[name]
+            setattr(
+                self,
+                name,
+                int(value)
+                if name in ("steps", "rejected", "solves", "max_rejections")
+                else float(value),
+            )
+        return self
+
+
+# --------------------------------------------------------------------------------------------
 # The step loop
 # --------------------------------------------------------------------------------------------
 
 
-def restore(model: FilamentModel, state: dict, plan: StepPlan) -> BDF2Stepper:
+def restore(model: FilamentModel, state: dict, plan: StepPlan):
     """The stepper of a checkpoint, checked against the plan (ValueError if inconsistent)."""
-    stepper = BDF2Stepper.from_state(model, state)
     frame = state.get("frame")
     if not isinstance(frame, int) or not 0 <= frame <= plan.n_frames:
         raise ValueError(f"checkpoint frame {frame!r} is not in 0 .. {plan.n_frames}")
+    if plan.tol > 0.0:
+        stepper = AdaptiveBDF2Stepper.from_state(model, state)
+        t_lo = 0.0 if frame == 0 else plan.frame_time(frame)
+        t_hi = plan.frame_time(frame + 1) if frame < plan.n_frames else plan.t_end
+        if not (t_lo <= stepper.t <= t_hi) or stepper.tol != plan.tol:
+            raise ValueError(f"checkpoint t = {stepper.t!r} / tol does not fit frame {frame}")
+        return stepper
+    stepper = BDF2Stepper.from_state(model, state)
     if stepper.dt != plan.dt:
         raise ValueError(f"checkpoint dt = {stepper.dt!r} does not match the plan's {plan.dt!r}")
     per = plan.steps_per_frame
@@ -431,6 +724,7 @@ def run(
     checkpoint_every: int = 10,
     checkpoint_seconds: float = 30.0,
     stop: StopFlag | None = None,
+    tol: float = 0.0,
 ) -> dict:
     """Integrate from t = 0 (or from ``state``) to t_end; on_frame(t, x (N,3), T (N,), err).
 
@@ -446,22 +740,25 @@ def run(
     A detected failure (RunFailure; see Safeguards) ends the loop with status "failed";
     frames emitted before it are kept, and a frame failing the length or contact test is
     emitted before the stop. Returns run statistics including "status" and "reason".
+
+    tol > 0 selects the adaptive stepper (local error tolerance, dt = largest step).
     """
-    plan = StepPlan.make(dt, t_end, save_every)
+    plan = StepPlan.make(dt, t_end, save_every, tol)
     guards = safeguards if safeguards is not None else Safeguards()
-    per = plan.steps_per_frame
     if state is None:
         if x0 is None:
             raise ValueError("run needs x0 or state")
         x0 = np.asarray(x0, dtype=float)
         dim = 2 if bool(np.all(x0[:, 2] == 0.0)) else 3
-        stepper = BDF2Stepper(model, x0[:, :dim], plan.dt)
+        stepper = plan.stepper(model, x0[:, :dim])
         frame, wall_before = 0, 0.0
     else:
         stepper = restore(model, state, plan)
         frame, wall_before = int(state["frame"]), float(state.get("wall_time", 0.0))
         dim = stepper.x.shape[1]
     stepper.max_refused_steps = guards.max_refused_steps
+    if isinstance(stepper, AdaptiveBDF2Stepper) and guards.max_refused_steps is not None:
+        stepper.max_rejections = guards.max_refused_steps
     contact = (
         ContactMonitor(model.cheb, guards.contact_distance) if guards.contact_distance > 0 else None
     )
@@ -506,20 +803,21 @@ def run(
                 status, kind = "interrupted", "stop"
                 reason = f"interrupted by {stop.reason} at t = {stepper.t:.6g}"
                 break
+            target = plan.frame_time(frame + 1)
             try:
-                stepper.step()
+                stepper.step_towards(target)
             except np.linalg.LinAlgError as exc:
                 raise SingularStep(
-                    f"singular step matrix at t = {stepper.t + stepper.dt:.6g} ({exc})"
+                    f"singular step matrix after t = {stepper.t:.6g} ({exc})"
                 ) from None
             if not (np.all(np.isfinite(stepper.x)) and np.all(np.isfinite(stepper.tension))):
                 raise NonFiniteState(
                     f"non-finite positions or tension at t = {stepper.t:.6g} (step {stepper.steps})"
                 )
             now = time.perf_counter()
-            if stepper.steps == (frame + 1) * per:
+            if stepper.reached(target, frame + 1, plan):
                 frame += 1
-                t = t_end if frame == plan.n_frames else frame * plan.save_every
+                t = target
                 err = emit(t)
                 frames_since += 1
                 if err > guards.max_length_error:
@@ -547,8 +845,13 @@ def run(
     except RunFailure as exc:
         status, reason, kind = "failed", " ".join(str(exc).split()), exc.kind
     wall = wall_before + (time.perf_counter() - start)
+    adaptive = isinstance(stepper, AdaptiveBDF2Stepper)
     return {
         "dt_used": plan.dt,
+        "adaptive": adaptive,
+        "dt_min_used": stepper.h_min_used if adaptive else plan.dt,
+        "dt_max_used": stepper.h_max_used if adaptive else plan.dt,
+        "rejected_steps": stepper.rejected if adaptive else 0,
         "save_every_used": plan.save_every,
         "steps": stepper.steps,
         "solves": stepper.solves,
