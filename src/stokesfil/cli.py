@@ -265,9 +265,25 @@ def _cmd_info(args: argparse.Namespace) -> int:
 # parser
 # --------------------------------------------------------------------------------------------
 
+def _cmd_seed_study(args: argparse.Namespace) -> int:
+    from stokesfil.studies import seed_cli
+
+    return seed_cli.main(args)
+
+
+def _cmd_sweep_study(args: argparse.Namespace) -> int:
+    from stokesfil.studies import sweep_cli
+
+    return sweep_cli.main(args)
+
+
 _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": _cmd_run,
     "info": _cmd_info,
+    "reproduce": _cmd_seed_study,
+    "plot": _cmd_seed_study,
+    "sweep": _cmd_sweep_study,
+    "regime-map": _cmd_sweep_study,
 }
 
 
@@ -314,7 +330,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     info = sub.add_parser("info", help="summarise an output file")
     info.add_argument("path", metavar="OUT.h5")
-    # later: plot, reproduce, sweep, regime-map
+
+    # studies (light modules: heavy imports happen inside their commands)
+    from stokesfil.studies import seed_cli, sweep_cli
+
+    seed_cli.register(sub)  # reproduce, plot
+    sweep_cli.register(sub)  # sweep, regime-map
     return parser
 
 
