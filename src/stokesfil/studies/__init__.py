@@ -1,0 +1,1 @@
+"""Studies built on the public API (``studies.seed``: the seed-paper reproduction)."""

@@ -1,0 +1,33 @@
+"""Figures and animations of filament runs (matplotlib, Agg; they read a Result only)."""
+
+from stokesfil.viz.figures import (
+    LABELS,
+    kinematics_figure,
+    length_error_figure,
+    motion_snapshots_figure,
+    period_motion_figure,
+    period_shapes_figure,
+    period_tension_figure,
+    plot_run,
+    save,
+    shape_snapshots_figure,
+    tension_figure,
+    trajectory_figure,
+    write_animation,
+)
+
+__all__ = [
+    "LABELS",
+    "kinematics_figure",
+    "length_error_figure",
+    "motion_snapshots_figure",
+    "period_motion_figure",
+    "period_shapes_figure",
+    "period_tension_figure",
+    "plot_run",
+    "save",
+    "shape_snapshots_figure",
+    "tension_figure",
+    "trajectory_figure",
+    "write_animation",
+]

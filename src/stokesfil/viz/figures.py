@@ -1,0 +1,517 @@
+"""Matplotlib figures of filament runs (read a Result only; no pyplot, no global state).
+
+Every ``*_figure`` function returns a ``matplotlib.figure.Figure`` (rendered with the Agg
+canvas when saved), so it works without a display and from worker processes. Units on every
+axis: lengths in L (x/L, y/L), time in t* = t |F_G| / (8 pi mu L^2), velocities in
+|F_G| / (8 pi mu L), tension in |F_G|.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from stokesfil import diagnostics as D
+
+__all__ = [
+    "LABELS",
+    "kinematics_figure",
+    "length_error_figure",
+    "motion_snapshots_figure",
+    "period_motion_figure",
+    "period_shapes_figure",
+    "period_tension_figure",
+    "plot_run",
+    "save",
+    "shape_snapshots_figure",
+    "tension_figure",
+    "trajectory_figure",
+    "write_animation",
+]
+
+LABELS = {
+    "x": r"$x/L$",
+    "y": r"$y/L$",
+    "xc": r"$(x - x_{\rm mid})/L$",
+    "yc": r"$(y - y_{\rm mid})/L$",
+    "t": r"$t^* = t\,|F_G|/(8\pi\mu L^2)$",
+    "ux": r"$U_x\ /\ (|F_G|/8\pi\mu L)$",
+    "uy": r"$|U_y|\ /\ (|F_G|/8\pi\mu L)$",
+    "theta": r"$\Theta/\pi$",
+    "s": r"$s$ (arclength / $L$)",
+    "T": r"$T/|F_G|$",
+}
+
+
+def _fig(ncols: int = 1, nrows: int = 1, size=(6.0, 4.5)) -> tuple[Figure, np.ndarray]:
+    fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+    return fig, axes
+
+
+def _as_list(results, labels):
+    if not isinstance(results, list | tuple):
+        results = [results]
+    if labels is None:
+        labels = [_label(r) for r in results]
+    return list(results), list(labels)
+
+
+def _label(result) -> str:
+    cfg = getattr(result, "config", None) or {}
+    name = cfg.get("name", "run")
+    th = cfg.get("initial", {}).get("theta0")
+    mob = cfg.get("physics", {}).get("mobility", "")
+    parts = [name]
+    if th is not None:
+        parts.append(rf"$\theta_0={th / np.pi:.3g}\pi$")
+    if mob:
+        parts.append({"nonlocal": "n-LM", "local": "LM"}.get(mob, mob))
+    return ", ".join(parts)
+
+
+def _tex_num(v: float) -> str:
+    """3 significant digits, 'a \\times 10^{b}' for small or large numbers (mathtext)."""
+    text = f"{v:.3g}"
+    if "e" in text:
+        mant, exp = text.split("e")
+        return rf"{mant}\times 10^{{{int(exp)}}}"
+    return text
+
+
+def _title(result) -> str:
+    cfg = getattr(result, "config", None) or {}
+    p = cfg.get("physics", {})
+    num = cfg.get("numerics", {})
+    bits = []
+    if "beta" in p:
+        bits.append(rf"$\beta={_tex_num(p['beta'])}$")
+    if "eps" in p:
+        bits.append(rf"$\epsilon={_tex_num(p['eps'])}$")
+    if "n" in num:
+        bits.append(f"N={num['n']}")
+    if "dt" in num:
+        bits.append(rf"$\Delta t={_tex_num(num['dt'])}$")
+    return ", ".join(bits)
+
+
+def _fine(result, values: np.ndarray, m: int = 201) -> tuple[np.ndarray, np.ndarray]:
+    """(s_fine (m,), values on s_fine (..., m, ...)): spectral interpolation along axis 1.
+
+    values: (nt, N, ...) node values. Plain nodes are returned if s is not Chebyshev.
+    """
+    from stokesfil.discretize import Chebyshev, lobatto_nodes
+
+    s = np.asarray(result.s)
+    if s.size < 5 or not np.allclose(s, lobatto_nodes(s.size), atol=1e-12):
+        return s, values
+    sf = np.linspace(0.0, 1.0, m)
+    mat = Chebyshev(s.size).interpolation_matrix(sf)
+    return sf, np.einsum("fj,tj...->tf...", mat, values)
+
+
+def _frame_indices(t: np.ndarray, times: Sequence[float]) -> list[int]:
+    return [int(np.argmin(np.abs(t - tt))) for tt in times]
+
+
+def _colors(n: int, cmap: str = "viridis") -> list:
+    from matplotlib import colormaps
+
+    cm = colormaps[cmap]
+    return [cm(v) for v in (np.linspace(0.0, 0.9, n) if n > 1 else [0.0])]
+
+
+# ---------------------------------------------------------------------------------------------
+# whole-run figures
+# ---------------------------------------------------------------------------------------------
+
+
+def trajectory_figure(results, labels=None, *, theory=None, title: str | None = None) -> Figure:
+    """Midpoint trajectories y(x) of one or several runs (start marked by a circle).
+
+    theory: optional list of (label, X (nt, 2)) curves drawn dashed.
+    """
+    results, labels = _as_list(results, labels)
+    fig, (ax,) = _fig(size=(5.5, 6.5))
+    for res, lab, col in zip(results, labels, _colors(len(results), "tab10"), strict=True):
+        mid = D.midpoint(res)
+        ax.plot(mid[:, 0], mid[:, 1], color=col, label=lab)
+        ax.plot(mid[0, 0], mid[0, 1], "o", color=col, ms=4)
+    for lab, pos in theory or []:
+        ax.plot(pos[:, 0], pos[:, 1], "k--", lw=1, label=lab)
+    ax.set_xlabel(LABELS["x"])
+    ax.set_ylabel(LABELS["y"])
+    ax.set_title(title or "midpoint trajectory\n" + _title(results[0]), fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def kinematics_figure(
+    results, labels=None, *, theory=None, title: str | None = None, offsets=None
+) -> Figure:
+    """U_x(t), Theta(t) and |U_y|(t) of the midpoint (seed figure 2 layout).
+
+    theory: optional list of (label, t (nt,), theta (nt,), U (nt, 2)) drawn dashed.
+    offsets: optional time shift per result (e.g. the restart time of a restarted run).
+    """
+    results, labels = _as_list(results, labels)
+    offsets = list(offsets) if offsets is not None else [0.0] * len(results)
+    fig, axes = _fig(3, 1, size=(4.6, 3.8))
+    styles = ["-", "--", "-.", ":"]
+    for k, (res, lab, off) in enumerate(zip(results, labels, offsets, strict=True)):
+        u = D.velocity(res)
+        th = D.orientation(res)
+        ls = styles[k % len(styles)]
+        t = np.asarray(res.t) + off
+        axes[0].plot(t, u[:, 0], ls, label=lab)
+        axes[1].plot(t, th / np.pi, ls, label=lab)
+        axes[2].plot(t, np.abs(u[:, 1]), ls, label=lab)
+    theory_styles = [("k", ":"), ("0.45", (0, (6, 2, 1, 2)))]
+    for k, (lab, t, th, u) in enumerate(theory or []):
+        col, ls = theory_styles[k % len(theory_styles)]
+        axes[0].plot(t, u[:, 0], color=col, ls=ls, lw=1.5, label=lab)
+        axes[1].plot(t, th / np.pi, color=col, ls=ls, lw=1.5, label=lab)
+        axes[2].plot(t, np.abs(u[:, 1]), color=col, ls=ls, lw=1.5, label=lab)
+    for ax, key, name in zip(axes, ("ux", "theta", "uy"), ("(a)", "(b)", "(c)"), strict=True):
+        ax.set_xlabel(LABELS["t"])
+        ax.set_ylabel(LABELS[key])
+        ax.set_title(name, loc="left")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title or _title(results[0]))
+    return fig
+
+
+def _default_times(result, count: int) -> np.ndarray:
+    """count times over the run, or over its transient if it reaches a steady state."""
+    t = np.asarray(result.t)
+    end = t[-1]
+    st = D.detect_steady(result)
+    if st.steady and st.t_steady < 0.6 * (t[-1] - t[0]):
+        end = min(t[-1], t[0] + 1.3 * (st.t_steady - t[0]))
+    return np.linspace(t[0], end, count)
+
+
+def shape_snapshots_figure(
+    result, times: Sequence[float] | None = None, *, count: int = 8, title: str | None = None
+) -> Figure:
+    """Shapes in the frame moving with the midpoint at selected times (seed figures 4, 7).
+
+    Default times: ``count`` evenly spaced over the run, or over its transient when it ends
+    steady (up to 1.3 t_steady).
+    """
+    t = np.asarray(result.t)
+    if times is None:
+        times = _default_times(result, count)
+    idx = _frame_indices(t, times)
+    _, xc = _fine(result, D.co_moving_shape(result)[idx])
+    fig, (ax,) = _fig(size=(6.0, 5.5))
+    for j, (k, col) in enumerate(zip(idx, _colors(len(idx)), strict=True)):
+        ax.plot(xc[j, :, 0], xc[j, :, 1], color=col, label=f"t* = {t[k]:.3g}")
+        ax.plot(xc[j, -1, 0], xc[j, -1, 1], "s", color=col, ms=3)
+    ax.plot([0], [0], "k+", ms=10, label="midpoint")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(LABELS["xc"])
+    ax.set_ylabel(LABELS["yc"])
+    ax.set_title(
+        title or "shape in the frame of the midpoint (square: s = 1 end)\n" + _title(result),
+        fontsize=10,
+    )
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def tension_figure(
+    result, times: Sequence[float] | None = None, *, count: int = 8, title: str | None = None
+) -> Figure:
+    """Tension T(s) at selected times (left) and the T(s, t) map (right) (seed figure 5)."""
+    t, _, tens = D.tension_field(result)
+    if times is None:
+        times = _default_times(result, count)
+    idx = _frame_indices(t, times)
+    sf, tf = _fine(result, tens)
+    fig, axes = _fig(2, 1, size=(5.5, 4.3))
+    for k, col in zip(idx, _colors(len(idx)), strict=True):
+        axes[0].plot(sf, tf[k], color=col, label=f"t* = {t[k]:.3g}")
+    axes[0].axhline(0.0, color="k", lw=0.5)
+    axes[0].set_xlabel(LABELS["s"])
+    axes[0].set_ylabel(LABELS["T"])
+    axes[0].legend(fontsize=7, ncol=2)
+    axes[0].grid(alpha=0.3)
+    vmax = float(np.max(np.abs(tf))) or 1.0
+    mesh = axes[1].pcolormesh(sf, t, tf, cmap="RdBu_r", vmin=-vmax, vmax=vmax, shading="auto")
+    fig.colorbar(mesh, ax=axes[1], label=LABELS["T"] + "  (> 0: tension, < 0: compression)")
+    axes[1].set_xlabel(LABELS["s"])
+    axes[1].set_ylabel(LABELS["t"])
+    fig.suptitle(title or "tension  " + _title(result))
+    return fig
+
+
+def motion_snapshots_figure(
+    result,
+    *,
+    count: int = 19,
+    t_range: tuple[float, float] | None = None,
+    title: str | None = None,
+    ax=None,
+) -> Figure:
+    """Lab-frame shapes at ``count`` evenly spaced times, midpoints as black dots (seed fig. 8)."""
+    t = np.asarray(result.t)
+    lo, hi = t_range or (t[0], t[-1])
+    idx = _frame_indices(t, np.linspace(lo, hi, count))
+    mid = D.midpoint(result)
+    if ax is None:
+        fig, (ax,) = _fig(size=(5.0, 6.5))
+    else:
+        fig = ax.figure
+    _, xf = _fine(result, np.asarray(result.x)[idx])
+    for j, col in enumerate(_colors(len(idx), "plasma")):
+        ax.plot(xf[j, :, 0], xf[j, :, 1], color=col, lw=1.2)
+    ax.plot(mid[idx, 0], mid[idx, 1], "k.", ms=5, label="midpoint")
+    ax.plot(
+        result.x[idx[0], -1, 0],
+        result.x[idx[0], -1, 1],
+        "ks",
+        ms=4,
+        mfc="none",
+        label="s = 1 end (first)",
+    )
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(LABELS["x"])
+    ax.set_ylabel(LABELS["y"])
+    ax.set_title(title or f"{count} snapshots, t* in [{t[idx[0]]:.3g}, {t[idx[-1]]:.3g}]")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _period_indices(result, t_start: float, period: float, count: int) -> tuple[list[int], list]:
+    t = np.asarray(result.t)
+    times = t_start + period * np.arange(count) / (count - 1)
+    return _frame_indices(t, times), times
+
+
+def period_motion_figure(
+    result,
+    t_start: float,
+    period: float,
+    *,
+    count: int = 11,
+    title: str | None = None,
+    ax=None,
+    legend: bool = True,
+) -> Figure:
+    """Motion over one period in the frame falling with the mean velocity (seed figure 6b).
+
+    Shapes at t_n = t_start + P n / (count - 1) are drawn at x - U_mean (t - t_start), U_mean
+    the mean midpoint velocity over the period, so the back-and-forth ('cradle') motion of
+    the midpoints (black dots, joined by the midpoint path) is visible.
+    """
+    idx, _ = _period_indices(result, t_start, period, count)
+    t = np.asarray(result.t)
+    mid = D.midpoint(result)
+    u_mean = (mid[idx[-1]] - mid[idx[0]]) / (t[idx[-1]] - t[idx[0]])
+    shift = np.outer(t - t[idx[0]], u_mean)  # (nt, 3)
+    _, xf = _fine(result, np.asarray(result.x)[idx])
+    if ax is None:
+        fig, (ax,) = _fig(size=(6.0, 6.0))
+    else:
+        fig = ax.figure
+    for n, (k, col) in enumerate(zip(idx, _colors(len(idx)), strict=True)):
+        ax.plot(
+            xf[n, :, 0] - shift[k, 0],
+            xf[n, :, 1] - shift[k, 1],
+            color=col,
+            lw=1.2,
+            label=f"n = {n}" if legend else None,
+        )
+    ax.plot(
+        xf[0, -1, 0] - shift[idx[0], 0],
+        xf[0, -1, 1] - shift[idx[0], 1],
+        "ks",
+        ms=4,
+        mfc="none",
+        label="s = 1 end (n = 0)",
+    )
+    path = mid[idx[0] : idx[-1] + 1] - shift[idx[0] : idx[-1] + 1]
+    ax.plot(path[:, 0], path[:, 1], "k-", lw=0.6)
+    ax.plot(mid[idx, 0] - shift[idx, 0], mid[idx, 1] - shift[idx, 1], "ko", ms=4, label="midpoint")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(r"$(x - \bar U_x (t - t_0))/L$")
+    ax.set_ylabel(r"$(y - \bar U_y (t - t_0))/L$")
+    ax.set_title(
+        title
+        or f"one period P = {period:.4g} t* from t0 = {t_start:.4g} t*\n"
+        f"frame falling with the mean velocity ({u_mean[0]:.3g}, {u_mean[1]:.3g})",
+        fontsize=10,
+    )
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def period_shapes_figure(
+    result, t_start: float, period: float, *, count: int = 11, title: str | None = None
+) -> Figure:
+    """Co-moving shapes at t_n = t_start + P n / (count - 1), n labelled (seed fig. 7, eq. 11)."""
+    idx, _ = _period_indices(result, t_start, period, count)
+    _, xc = _fine(result, D.co_moving_shape(result)[idx])
+    fig, (ax,) = _fig(size=(6.0, 5.5))
+    for n, col in enumerate(_colors(len(idx))):
+        ax.plot(xc[n, :, 0], xc[n, :, 1], color=col, label=f"n = {n}")
+        ax.annotate(str(n), (xc[n, -1, 0], xc[n, -1, 1]), fontsize=7, color=col)
+        ax.annotate(str(n), (xc[n, 0, 0], xc[n, 0, 1]), fontsize=7, color=col)
+    ax.plot([0], [0], "k+", ms=10)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(LABELS["xc"])
+    ax.set_ylabel(LABELS["yc"])
+    ax.set_title(title or rf"co-moving frame over one period, $t_n = t_0 + P n/{count - 1}$")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def period_tension_figure(
+    result, t_start: float, period: float, *, count: int = 11, title: str | None = None
+) -> Figure:
+    """Tension T(s) at t_n over one period (seed figure 9)."""
+    idx, _ = _period_indices(result, t_start, period, count)
+    _, _, tens = D.tension_field(result)
+    sf, tf = _fine(result, tens[idx])
+    fig, (ax,) = _fig(size=(6.5, 4.5))
+    for n, col in enumerate(_colors(len(idx))):
+        ax.plot(sf, tf[n], color=col, label=f"n = {n}")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel(LABELS["s"])
+    ax.set_ylabel(LABELS["T"])
+    ax.set_title(title or f"tension over one period P = {period:.4g} t*")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def length_error_figure(result) -> Figure:
+    """max_s | |x_s| - 1 | against time (numerical quality)."""
+    fig, (ax,) = _fig(size=(6.0, 3.5))
+    err = np.asarray(result.length_error, dtype=float)
+    ax.semilogy(result.t, np.maximum(err, 1e-16), label="max length error")
+    ax.set_xlabel(LABELS["t"])
+    ax.set_ylabel(r"$\max_s\,||x_s| - 1|$")
+    ax.set_title("inextensibility error  " + _title(result))
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# output
+# ---------------------------------------------------------------------------------------------
+
+
+def save(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> str:
+    """Write a figure (format from the suffix) and return the path as str."""
+    path = os.fspath(path)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def write_animation(
+    result,
+    path: str | os.PathLike,
+    *,
+    frames: int = 120,
+    fps: int = 15,
+    t_range: tuple[float, float] | None = None,
+    co_moving: bool = False,
+    dpi: int = 80,
+) -> str:
+    """GIF of the filament (PillowWriter): lab frame following the midpoint, or co-moving.
+
+    frames: number of frames drawn (evenly spaced saved frames within t_range). The view is a
+    window of fixed size 1.4 L centred on the current midpoint, so a falling filament stays in
+    view; the midpoint trajectory so far is drawn in grey.
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    t = np.asarray(result.t)
+    lo, hi = t_range or (t[0], t[-1])
+    sel = np.nonzero((t >= lo - 1e-12) & (t <= hi + 1e-12))[0]
+    idx = sel[np.unique(np.linspace(0, sel.size - 1, min(frames, sel.size)).astype(int))]
+    mid = D.midpoint(result)
+    x = np.asarray(result.x)
+    fig = Figure(figsize=(4.5, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    (line,) = ax.plot([], [], "b-", lw=2)
+    (end,) = ax.plot([], [], "rs", ms=4)
+    (path_line,) = ax.plot([], [], "-", color="0.6", lw=0.8)
+    (dot,) = ax.plot([], [], "ko", ms=3)
+    label = ax.text(0.02, 0.96, "", transform=ax.transAxes, va="top")
+    ax.set_aspect("equal")
+    ax.set_xlabel(LABELS["xc"] if co_moving else LABELS["x"])
+    ax.set_ylabel(LABELS["yc"] if co_moving else LABELS["y"])
+    ax.set_title(_title(result), fontsize=9)
+    ax.grid(alpha=0.3)
+
+    def draw(i):
+        k = idx[i]
+        c = mid[k]
+        shift = c if co_moving else np.zeros(3)
+        line.set_data(x[k, :, 0] - shift[0], x[k, :, 1] - shift[1])
+        end.set_data([x[k, -1, 0] - shift[0]], [x[k, -1, 1] - shift[1]])
+        if not co_moving:
+            path_line.set_data(mid[: k + 1, 0], mid[: k + 1, 1])
+            dot.set_data([c[0]], [c[1]])
+            ax.set_xlim(c[0] - 0.7, c[0] + 0.7)
+            ax.set_ylim(c[1] - 0.7, c[1] + 0.7)
+        else:
+            dot.set_data([0.0], [0.0])
+            ax.set_xlim(-0.7, 0.7)
+            ax.set_ylim(-0.7, 0.7)
+        label.set_text(f"t* = {t[k]:.4f}")
+        return line, end, path_line, dot, label
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    path = os.fspath(path)
+    anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
+    return path
+
+
+def plot_run(
+    result, outdir: str | os.PathLike, *, animate: bool = False, dpi: int = 110
+) -> list[str]:
+    """Draw the standard figures of any run into outdir; return the written paths.
+
+    Always: trajectory, kinematics (U_x, Theta, |U_y|), co-moving shape snapshots, tension,
+    lab-frame snapshots and length error. If the run is periodic (diagnostics.detect_periodic):
+    motion, co-moving shapes and tension over one period. animate=True adds a GIF.
+    """
+    os.makedirs(outdir, exist_ok=True)
+    name = (getattr(result, "config", None) or {}).get("name", "run")
+    out: list[str] = []
+
+    def put(fig: Figure, stem: str) -> None:
+        out.append(save(fig, os.path.join(outdir, f"{name}_{stem}.png"), dpi=dpi))
+
+    put(trajectory_figure(result), "trajectory")
+    put(kinematics_figure(result), "kinematics")
+    put(shape_snapshots_figure(result), "shapes")
+    if getattr(result, "tension", None) is not None:
+        put(tension_figure(result), "tension")
+    put(motion_snapshots_figure(result), "snapshots")
+    if getattr(result, "length_error", None) is not None:
+        put(length_error_figure(result), "length_error")
+    pr = D.detect_periodic(result)
+    if pr.periodic:
+        t0 = float(result.t[-1]) - pr.period - 1e-9
+        put(period_motion_figure(result, t0, pr.period), "period_motion")
+        put(period_shapes_figure(result, t0, pr.period), "period_shapes")
+        if getattr(result, "tension", None) is not None:
+            put(period_tension_figure(result, t0, pr.period), "period_tension")
+    if animate:
+        out.append(write_animation(result, os.path.join(outdir, f"{name}_motion.gif")))
+    return out

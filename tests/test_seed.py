@@ -1,0 +1,63 @@
+"""The seed study: case list and an end-to-end smoke test of the reduced reproduction."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+from stokesfil.studies import seed, seed_cli
+
+
+def test_case_list_covers_the_study():
+    keys = {c.key for c in seed.cases()}
+    assert {"wf_local", "wf_nonlocal", "mf_010", "mf_025", "mf_040", "hf_010", "hf_025",
+            "hf_040"} <= keys  # fmt: skip
+    conv = [c for c in seed.cases() if c.role == "convergence"]
+    assert {c.extra["base"] for c in conv} == {"wf_nonlocal", "mf_040", "hf_040"}
+    for c in seed.cases():
+        if c.restart_from is None:
+            cfg = c.config()
+            assert cfg["physics"]["beta"] == {"wf": 0.02, "mf": 0.0014, "hf": 5.4e-5}[c.group]
+    # the doubled-n WF check is capped at the largest n with a positive mobility
+    wf_fine = next(c for c in conv if c.key == "wf_nonlocal_finer_n")
+    assert 24 < wf_fine.n <= 28
+
+
+def test_reduced_reproduce_end_to_end(tmp_path):
+    out = tmp_path / "report"
+    readme = seed.reproduce_seed(out, quick=True, workers=2)
+    assert readme == os.path.join(out, "README.md")
+    text = open(readme, encoding="utf-8").read()
+    assert "QUICK MODE" in text and "| 3 | HF" in text and "0.056" in text
+    for fig in ("fig2_wf_kinematics.png", "fig3_mf_trajectories.png", "fig4_mf_shapes.png",
+                "fig5_mf_tension.png", "fig6a_hf_trajectories.png", "fig6b_hf_period_motion.png",
+                "fig7_hf_period_shapes.png", "fig8_hf_snapshots.png",
+                "fig9_hf_period_tension.png", "hf_animation.gif"):  # fmt: skip
+        assert (out / fig).stat().st_size > 0, fig
+        assert fig in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == {c.key for c in seed.cases(quick=True)}
+    assert summary["wf_nonlocal"]["summary"]["t_end"] > 0
+    # the CLI glue plots one of the runs
+    args = argparse.Namespace(command="plot", path=str(out / "runs" / "mf_040.h5"),
+                              output=str(tmp_path / "plots"), animate=False)  # fmt: skip
+    assert seed_cli.main(args) == 0
+    assert any(p.endswith("_trajectory.png") for p in os.listdir(tmp_path / "plots"))
+
+
+def test_cli_glue_parses_and_rejects_bad_input(tmp_path, capsys):
+    parser = argparse.ArgumentParser(prog="stokesfil")
+    sub = parser.add_subparsers(dest="command")
+    seed_cli.register(sub)
+    args = parser.parse_args(["reproduce", "seed", "-o", str(tmp_path / "r"), "--quick"])
+    assert args.study == "seed" and args.quick and args.output.endswith("r")
+    args = parser.parse_args(["plot", str(tmp_path / "missing.h5")])
+    assert seed_cli.main(args) == 2
+    assert "no such file" in capsys.readouterr().err
+    bad = tmp_path / "file"
+    bad.write_text("x")
+    args = parser.parse_args(["reproduce", "seed", "-o", str(bad)])
+    assert seed_cli.main(args) == 2
+    args = parser.parse_args(["reproduce", "seed", "--workers", "0"])
+    assert seed_cli.main(args) == 2
