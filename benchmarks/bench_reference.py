@@ -3,10 +3,11 @@
     python benchmarks/bench_reference.py
 
 Reference case: beta = 0.0014, eps = 2e-3, cylinder, non-local, straight horizontal start,
-to t* = 1. The midpoint position at t* = 1 is compared with a refined run (n = 64,
-dt = 2.5e-4; its own error, estimated against n = 56, dt = 5e-4, is printed too). The wall
-time is the step loop of `stokesfil.simulate` (best of 3; JIT compilation excluded by a
-warm-up run). Then a long run to t* = 10 reports the mirror-symmetry defect of the shape.
+to t* = 1; fixed steps (tol = 0) and adaptive steps (tol > 0, dt = largest step). The
+midpoint position at t* = 1 is compared with a refined run (n = 64, dt = 2.5e-4; its own
+error, estimated against n = 56, dt = 5e-4, is printed too). The wall time is the step loop
+of `stokesfil.simulate` (best of 3; JIT compilation excluded by a warm-up run). Then a long
+run to t* = 10 reports the mirror-symmetry defect of the shape.
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ BASE = {
 }
 
 
-def run(n: int, dt: float, t_end: float = 1.0, save_every: float = 0.1):
+def run(n: int, dt: float, t_end: float = 1.0, save_every: float = 0.1, tol: float = 0.0):
     cfg = {k: dict(v) for k, v in BASE.items()}
-    cfg["numerics"] = {"n": n, "dt": dt}
+    cfg["numerics"] = {"n": n, "dt": dt, "tol": tol}
     cfg["run"] = {"t_end": t_end, "save_every": save_every}
     return simulate(cfg)
 
@@ -41,16 +42,27 @@ def main() -> None:
         f"refined run n=64 dt=2.5e-4: midpoint {ref[:2]}, "
         f"|difference to n=56 dt=5e-4| = {np.linalg.norm(ref - ref_check):.2e}"
     )
-    print(f"{'n':>4} {'dt':>8} {'steps':>6} {'solves':>7} {'wall s':>8} {'midpoint err':>13}")
-    for n, dt in [(32, 2.5e-3), (36, 2.5e-3), (40, 2.5e-3), (40, 4e-3), (48, 2.5e-3)]:
+    print(f"{'n':>4} {'dt':>8} {'tol':>8} {'steps':>6} {'solves':>7} {'wall s':>8} {'err':>9}")
+    cases = [
+        (32, 2.5e-3, 0.0),
+        (40, 2.5e-3, 0.0),
+        (40, 1.5e-3, 0.0),
+        (40, 1e-3, 0.0),
+        (36, 0.05, 1e-6),
+        (40, 0.05, 1e-6),
+        (40, 0.05, 3e-7),
+        (40, 0.05, 1e-7),
+    ]
+    for n, dt, tol in cases:
         walls = []
         for _ in range(3):
-            res = run(n, dt)
+            res = run(n, dt, tol=tol)
             walls.append(res.wall_time)
         err = np.linalg.norm(midpoint(res) - ref)
         st = res.stats
         print(
-            f"{n:>4} {dt:>8.1e} {st['steps']:>6} {st['solves']:>7} {min(walls):>8.3f} {err:>13.2e}"
+            f"{n:>4} {dt:>8.1e} {tol:>8.1e} {st['steps']:>6} {st['solves']:>7} "
+            f"{min(walls):>8.3f} {err:>9.2e}"
         )
     long = run(40, 2.5e-3, t_end=10.0, save_every=0.5)
     asym = []

@@ -376,8 +376,11 @@ def test_refused_steps(tmp_path, monkeypatch):
     cfg = {**CFG, "numerics": {**CFG["numerics"], "max_unconverged_steps": 7}}
     result = simulate(cfg, output=path)
     _assert_failed(path, result, "step-refused", "7 steps in a row", "max_unconverged_steps")
-    assert result.stats["steps"] == 7
-    assert result.stats["solves"] == 7 * (BDF2Stepper.max_geometry_iterations + 1)
+    # the start-up step (a projection onto the free-end conditions) is never refused
+    assert result.stats["steps"] == 8
+    assert result.stats["solves"] == (integrate.STARTUP_ITERATIONS + 1) + 7 * (
+        BDF2Stepper.max_geometry_iterations + 1
+    )
 
 
 def test_refusals_must_be_consecutive(monkeypatch):
@@ -385,6 +388,8 @@ def test_refusals_must_be_consecutive(monkeypatch):
     st_ = BDF2Stepper(m, arc(m.s, 0.3, 2.0)[:, :2], 1e-3)
     st_.max_refused_steps = 2
     monkeypatch.setattr(BDF2Stepper, "strain_tol", -1.0)
+    st_.step()  # the start-up step is never refused
+    assert st_.refusals == 0
     st_.step()
     assert st_.refusals == 1
     monkeypatch.setattr(BDF2Stepper, "strain_tol", 1.0)

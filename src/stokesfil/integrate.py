@@ -11,14 +11,15 @@ The stiff bending term is implicit, so dt is an accuracy choice, not a stability
 Start-up: the first step is backward Euler (a0 = 1/dt, h = x^0/dt); its O(dt^2) local
 error keeps the scheme second order overall.
 
-Geometry iteration: after a solve, the strain at the inextensibility points equals
-|x^{n+1}_s - x*_s|^2, a direct measure of how good the extrapolated geometry was. While it
-exceeds ``strain_tol`` the step is re-solved with x* <- x^{n+1} (a fixed-point iteration
-towards the fully implicit BDF2 point), at most ``max_geometry_iterations`` times. In smooth
-phases the strain is O(dt^4) and no iteration happens; it matters in fast transients (an
-initial shape that violates the free-end conditions, a start from rest, the first step).
-A step whose iteration ends above the tolerance is *refused* (it is kept, but counted);
-``max_refused_steps`` refusals in a row raise StepRefused.
+Strain check: after a solve, the strain at the inextensibility points equals
+|x^{n+1}_s - x*_s|^2, a direct measure of how good the extrapolated geometry was (O(dt^4) in
+smooth phases). A step whose strain exceeds ``strain_tol`` is *refused* (it is kept, but
+counted); ``max_refused_steps`` refusals in a row raise StepRefused (dt too large for the
+dynamics). Optionally (``max_geometry_iterations`` > 0) a refused step is first re-solved
+with x* <- x^{n+1}, a fixed-point iteration towards the fully implicit BDF2 point. It is off
+by default: switching it on and off with a tolerance makes the error a non-smooth function
+of dt (measured: the observed order in dt fell from 1.9-2.0 to 0.4-1.5), while the plain
+scheme converges at a clean second order.
 
 Saved frames fall on the grid t_k = k * save_every. When save_every is not a whole number of
 steps, dt is reduced to the largest value that makes it one (the step actually used is
@@ -92,8 +93,9 @@ class SelfContact(RunFailure):
 class StepRefused(RunFailure):
     """The stepper refused too many steps in a row (its acceptance test kept failing).
 
-    For BDF2Stepper a step is refused when its geometry iteration does not reach
-    ``strain_tol``; an adaptive stepper raises it when its error controller gives up.
+    For BDF2Stepper a step is refused when its collocation strain (the squared error of the
+    extrapolated geometry) exceeds ``strain_tol``; an adaptive stepper raises it when its
+    error controller gives up.
     """
 
     kind = "step-refused"
@@ -329,12 +331,37 @@ class StepPlan:
         return BDF2Stepper(model, x0, self.dt)
 
 
+STARTUP_ITERATIONS = 3
+
+
+def _solve_step(model, a0, history, x_star, first, strain_tol, max_iterations):
+    """One linearly implicit solve plus the strain check (see the module docstring).
+
+    The first step of a run (backward Euler from x^0) is always iterated
+    STARTUP_ITERATIONS times, x* <- x^1 (a fixed count, so the result is a smooth function
+    of dt), and never refused: when x^0 violates the free-end conditions (an arc, a shape
+    from a file) the first step also projects onto them, which no small step avoids.
+    Returns (x^{n+1}, T^{n+1}, strain, accepted, number of solves).
+    """
+    iterations = STARTUP_ITERATIONS if first else max_iterations
+    solves = 0
+    for k in range(iterations + 1):
+        x_new, tension = model.implicit(x_star, a0, history)
+        solves += 1
+        strain = model.collocation_strain(x_new)
+        if not first and strain <= strain_tol:
+            return x_new, tension, strain, True, solves
+        if k < iterations:
+            x_star = x_new
+    return x_new, tension, strain, first, solves
+
+
 class BDF2Stepper:
     """BDF2 integrator for one filament; state is (x^{n-1}, x^n), positions (N, d)."""
 
     scheme = "bdf2"
-    strain_tol = 1e-8
-    max_geometry_iterations = 4
+    strain_tol = 1e-4  # a step above it is "refused" (counted; see max_refused_steps)
+    max_geometry_iterations = 0  # 0: the plain linearly implicit scheme (smooth in dt)
     max_refused_steps: int | None = None
 
     def __init__(self, model: FilamentModel, x0: np.ndarray, dt: float, t0: float = 0.0):
@@ -347,7 +374,7 @@ class BDF2Stepper:
         self.steps = 0
         self.solves = 0
         self.strain = 0.0  # collocation strain after the last step
-        self.refusals = 0  # refused steps in a row (geometry iteration not converged)
+        self.refusals = 0  # refused steps in a row (strain above strain_tol)
 
     def step(self) -> None:
         """Advance by one step of size dt (raises StepRefused, see max_refused_steps)."""
@@ -358,15 +385,16 @@ class BDF2Stepper:
             a0 = 1.5 / dt
             history = (4.0 * self.x - self.x_prev) / (2.0 * dt)
             x_star = 2.0 * self.x - self.x_prev
-        converged = False
-        for _ in range(self.max_geometry_iterations + 1):
-            x_new, tension = model.implicit(x_star, a0, history)
-            self.solves += 1
-            strain = model.collocation_strain(x_new)
-            if strain <= self.strain_tol:
-                converged = True
-                break
-            x_star = x_new
+        x_new, tension, strain, converged, solves = _solve_step(
+            model,
+            a0,
+            history,
+            x_star,
+            self.x_prev is None,
+            self.strain_tol,
+            self.max_geometry_iterations,
+        )
+        self.solves += solves
         self.x_prev, self.x = self.x, x_new
         self.tension = tension
         self.steps += 1
@@ -376,10 +404,11 @@ class BDF2Stepper:
         limit = self.max_refused_steps
         if limit is not None and self.refusals >= limit:
             raise StepRefused(
-                f"the geometry iteration did not converge for {self.refusals} steps in a row "
+                f"the extrapolated geometry failed for {self.refusals} steps in a row "
                 f"(strain {strain:.3g} > {self.strain_tol:g} after "
-                f"{self.max_geometry_iterations} iterations; limit "
-                f"numerics.max_unconverged_steps = {limit}) at t = {self.t:.6g}"
+                f"{self.max_geometry_iterations} geometry iterations; limit "
+                f"numerics.max_unconverged_steps = {limit}) at t = {self.t:.6g}; "
+                "use a smaller numerics.dt or adaptive steps (numerics.tol > 0)"
             )
 
     def step_towards(self, t_target: float) -> None:
@@ -461,7 +490,8 @@ error of opposite sign   E_p = x''' h (h + h_p) (h + h_p + h_pp) / 6.   Hence
 
 A step is accepted when err <= tol (absolute, in units of L, max over nodes and
 components), and the next step is h * clip(0.9 (tol / err)^(1/3), 0.2, 2). A step whose
-geometry iteration does not reach the strain tolerance is rejected and halved too. The very
+collocation strain (the squared error of the extrapolated geometry) exceeds the strain
+tolerance is rejected and halved too. The very
 first step is backward Euler with a small step h0 (no estimate); the second is BDF2 without
 estimate (no quadratic predictor yet); from the third on every step is controlled.
 """
@@ -476,8 +506,8 @@ class AdaptiveBDF2Stepper:
 
     scheme = "bdf2-adaptive"
 
-    strain_tol = 1e-8
-    max_geometry_iterations = 4
+    strain_tol = 1e-4  # a step above it is rejected (the extrapolated geometry was poor)
+    max_geometry_iterations = 0
     max_ratio = 2.0
     min_ratio = 0.2
     safety = 0.9
@@ -515,8 +545,7 @@ class AdaptiveBDF2Stepper:
 
     # ---------------------------------------------------------------------------------
     def _solve(self, h: float) -> tuple[np.ndarray, np.ndarray, bool]:
-        """One attempted step of size h: (x^{n+1}, T^{n+1}, geometry converged)."""
-        model = self.model
+        """One attempted step of size h: (x^{n+1}, T^{n+1}, strain accepted)."""
         if self.x_prev is None:
             a0, history, x_star = 1.0 / h, self.x / h, self.x
         else:
@@ -524,14 +553,16 @@ class AdaptiveBDF2Stepper:
             a0 = (1.0 + 2.0 * w) / ((1.0 + w) * h)
             history = ((1.0 + w) / h) * self.x - (w * w / ((1.0 + w) * h)) * self.x_prev
             x_star = (1.0 + w) * self.x - w * self.x_prev
-        converged = False
-        for _ in range(self.max_geometry_iterations + 1):
-            x_new, tension = model.implicit(x_star, a0, history)
-            self.solves += 1
-            if model.collocation_strain(x_new) <= self.strain_tol:
-                converged = True
-                break
-            x_star = x_new
+        x_new, tension, _, converged, solves = _solve_step(
+            self.model,
+            a0,
+            history,
+            x_star,
+            self.x_prev is None,
+            self.strain_tol,
+            self.max_geometry_iterations,
+        )
+        self.solves += solves
         return x_new, tension, converged
 
     def _error(self, h: float, x_new: np.ndarray) -> float:
