@@ -48,7 +48,7 @@ def _assert_valid(cfg: dict) -> None:
     assert type(i["theta0"]) is float and math.isfinite(i["theta0"])
     assert type(i["curvature"]) is float and abs(i["curvature"]) < 2 * math.pi
     assert type(i["path"]) is str
-    assert type(nu["n"]) is int and 8 <= nu["n"] <= 96
+    assert type(nu["n"]) is int and 8 <= nu["n"] <= 128
     assert type(nu["dt"]) is float and 0 < nu["dt"] <= r["t_end"]
     assert type(r["t_end"]) is float and r["t_end"] > 0
     assert type(r["save_every"]) is float and 0 < r["save_every"] <= r["t_end"]
@@ -119,7 +119,7 @@ def test_presets(name, beta, eps, theta0):
     }
     numerics = PRESETS[name]["numerics"]
     assert cfg["numerics"] == {**numerics, **SAFEGUARDS["numerics"]}
-    assert set(numerics) == {"n", "dt", "tol"}
+    assert set(numerics) == {"n", "dt", "tol", "geometry_iterations"}
     assert cfg["run"] == {**PRESETS[name]["run"], **SAFEGUARDS["run"]}
 
 

@@ -327,6 +327,7 @@ def _execute(
             checkpoint_seconds=run_cfg["checkpoint_seconds"],
             stop=stop,
             tol=cfg["numerics"]["tol"],
+            geometry_iterations=cfg["numerics"]["geometry_iterations"],
         )
     except KeyboardInterrupt:
         _close_quietly(writer, "interrupted", "KeyboardInterrupt")

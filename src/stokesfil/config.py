@@ -5,7 +5,7 @@ The resolved configuration is a nested dict::
     {"name": str,
      "physics":  {"beta", "eps", "mobility", "profile", "weight", "stiffness", "gravity"},
      "initial":  {"shape", "theta0", "curvature", "path"},
-     "numerics": {"n", "dt", "tol", "max_length_error", "contact_distance",
+     "numerics": {"n", "dt", "tol", "geometry_iterations", "max_length_error", "contact_distance",
                   "max_unconverged_steps"},
      "run":      {"t_end", "save_every", "checkpoint_every", "checkpoint_seconds"}}
 
@@ -15,7 +15,7 @@ Every bad input raises ConfigError with a one-line message naming ``section.key`
 
 Ranges that are physics, not taste: ``physics.eps`` (= D / L) is at most 0.1 because
 slender-body theory has a relative error O(eps) (plus O(eps) end effects), so beyond an
-aspect ratio of 10 the model, not the numerics, is the limit. ``numerics.n`` is in [8, 96],
+aspect ratio of 10 the model, not the numerics, is the limit. ``numerics.n`` is in [8, 128],
 the range where the discrete mobility has been verified positive (tests/test_physics.py);
 a too fine n for the given eps is also caught at start (api.check_mobility). The
 safeguards (``numerics.max_length_error``, ``contact_distance``, ``max_unconverged_steps``)
@@ -59,21 +59,21 @@ PRESETS: dict[str, dict] = {
     "wf": {
         "physics": {"beta": 0.02, "eps": 0.01},
         "initial": {"theta0": 63 * math.pi / 64},
-        "numerics": {"n": 24, "dt": 2e-3, "tol": 0.0},
+        "numerics": {"n": 24, "dt": 2e-3, "tol": 0.0, "geometry_iterations": 0},
         "run": {"t_end": 4.0, "save_every": 0.02},
     },
     # moderately flexible (the default)
     "mf": {
         "physics": {"beta": 0.0014, "eps": 1e-4},
         "initial": {"theta0": 0.4 * math.pi},
-        "numerics": {"n": 40, "dt": 1e-3, "tol": 0.0},
+        "numerics": {"n": 40, "dt": 1e-3, "tol": 0.0, "geometry_iterations": 0},
         "run": {"t_end": 1.5, "save_every": 0.005},
     },
     # highly flexible
     "hf": {
         "physics": {"beta": 5.4e-5, "eps": 2e-5},
         "initial": {"theta0": 0.4 * math.pi},
-        "numerics": {"n": 64, "dt": 2e-3, "tol": 1e-5},
+        "numerics": {"n": 96, "dt": 2e-4, "tol": 0.0, "geometry_iterations": 1},
         "run": {"t_end": 1.5, "save_every": 0.002},
     },
 }
@@ -206,13 +206,18 @@ SCHEMA: dict[str, dict[str, _Field]] = {
         "path": _Field("str", "a string (path to an .npy file of points (M, 3))"),
     },
     "numerics": {
-        "n": _Field("int", "an integer in [8, 96]", lambda v: 8 <= v <= 96),
+        "n": _Field("int", "an integer in [8, 128]", lambda v: 8 <= v <= 128),
         "dt": _Field("float", "a number in (0, run.t_end]", lambda v: v > 0),
         "tol": _Field(
             "float",
             "a number in [0, 0.01] (local error tolerance of the adaptive step, in L; "
             "0 = fixed step dt)",
             lambda v: 0 <= v <= 0.01,
+        ),
+        "geometry_iterations": _Field(
+            "int",
+            "an integer in [0, 4] (geometry corrections per step towards fully implicit BDF2)",
+            lambda v: 0 <= v <= 4,
         ),
         "max_length_error": _Field(
             "float", "a number in (0, 1] (largest allowed max | |x_s| - 1 |)", lambda v: 0 < v <= 1

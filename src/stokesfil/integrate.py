@@ -15,11 +15,13 @@ Strain check: after a solve, the strain at the inextensibility points equals
 |x^{n+1}_s - x*_s|^2, a direct measure of how good the extrapolated geometry was (O(dt^4) in
 smooth phases). A step whose strain exceeds ``strain_tol`` is *refused* (it is kept, but
 counted); ``max_refused_steps`` refusals in a row raise StepRefused (dt too large for the
-dynamics). Optionally (``max_geometry_iterations`` > 0) a refused step is first re-solved
-with x* <- x^{n+1}, a fixed-point iteration towards the fully implicit BDF2 point. It is off
-by default: switching it on and off with a tolerance makes the error a non-smooth function
-of dt (measured: the observed order in dt fell from 1.9-2.0 to 0.4-1.5), while the plain
-scheme converges at a clean second order.
+dynamics).
+
+Geometry corrections (``numerics.geometry_iterations`` = k, default 0): every step is
+re-solved k more times with x* <- x^{n+1}, moving the scheme towards the fully implicit
+BDF2 point (same order, smaller error constant; it matters for the highly flexible case).
+The count is fixed: re-solving only when the strain exceeded a tolerance made the error a
+non-smooth function of dt (measured: the observed order in dt fell from 1.9-2.0 to 0.4-1.5).
 
 Saved frames fall on the grid t_k = k * save_every. When save_every is not a whole number of
 steps, dt is reduced to the largest value that makes it one (the step actually used is
@@ -334,26 +336,22 @@ class StepPlan:
 STARTUP_ITERATIONS = 3
 
 
-def _solve_step(model, a0, history, x_star, first, strain_tol, max_iterations):
-    """One linearly implicit solve plus the strain check (see the module docstring).
+def _solve_step(model, a0, history, x_star, first, strain_tol, iterations):
+    """One linearly implicit solve, a fixed number of geometry corrections, the strain check.
 
-    The first step of a run (backward Euler from x^0) is always iterated
-    STARTUP_ITERATIONS times, x* <- x^1 (a fixed count, so the result is a smooth function
-    of dt), and never refused: when x^0 violates the free-end conditions (an arc, a shape
-    from a file) the first step also projects onto them, which no small step avoids.
-    Returns (x^{n+1}, T^{n+1}, strain, accepted, number of solves).
+    ``iterations`` re-solves with x* <- x^{n+1} are always made (a fixed count, never a
+    tolerance, so that the result stays a smooth function of dt); each moves the scheme
+    towards the fully implicit BDF2 point. The first step of a run (backward Euler from
+    x^0) is iterated STARTUP_ITERATIONS times and never refused: when x^0 violates the
+    free-end conditions (an arc, a shape from a file) it also projects onto them, which no
+    small step avoids. Returns (x^{n+1}, T^{n+1}, strain, accepted, number of solves).
     """
-    iterations = STARTUP_ITERATIONS if first else max_iterations
-    solves = 0
-    for k in range(iterations + 1):
+    iterations = max(STARTUP_ITERATIONS, iterations) if first else iterations
+    for _ in range(iterations + 1):
         x_new, tension = model.implicit(x_star, a0, history)
-        solves += 1
-        strain = model.collocation_strain(x_new)
-        if not first and strain <= strain_tol:
-            return x_new, tension, strain, True, solves
-        if k < iterations:
-            x_star = x_new
-    return x_new, tension, strain, first, solves
+        x_star = x_new
+    strain = model.collocation_strain(x_new)
+    return x_new, tension, strain, first or strain <= strain_tol, iterations + 1
 
 
 class BDF2Stepper:
@@ -361,7 +359,7 @@ class BDF2Stepper:
 
     scheme = "bdf2"
     strain_tol = 1e-4  # a step above it is "refused" (counted; see max_refused_steps)
-    max_geometry_iterations = 0  # 0: the plain linearly implicit scheme (smooth in dt)
+    max_geometry_iterations = 0  # fixed re-solves per step (numerics.geometry_iterations)
     max_refused_steps: int | None = None
 
     def __init__(self, model: FilamentModel, x0: np.ndarray, dt: float, t0: float = 0.0):
@@ -756,6 +754,7 @@ def run(
     checkpoint_seconds: float = 30.0,
     stop: StopFlag | None = None,
     tol: float = 0.0,
+    geometry_iterations: int = 0,
 ) -> dict:
     """Integrate from t = 0 (or from ``state``) to t_end; on_frame(t, x (N,3), T (N,), err).
 
@@ -772,7 +771,8 @@ def run(
     frames emitted before it are kept, and a frame failing the length or contact test is
     emitted before the stop. Returns run statistics including "status" and "reason".
 
-    tol > 0 selects the adaptive stepper (local error tolerance, dt = largest step).
+    tol > 0 selects the adaptive stepper (local error tolerance, dt = largest step);
+    geometry_iterations: fixed geometry corrections per step (see the module docstring).
     """
     plan = StepPlan.make(dt, t_end, save_every, tol)
     guards = safeguards if safeguards is not None else Safeguards()
@@ -788,6 +788,7 @@ def run(
         frame, wall_before = int(state["frame"]), float(state.get("wall_time", 0.0))
         dim = stepper.x.shape[1]
     stepper.max_refused_steps = guards.max_refused_steps
+    stepper.max_geometry_iterations = int(geometry_iterations)
     if isinstance(stepper, AdaptiveBDF2Stepper) and guards.max_refused_steps is not None:
         stepper.max_rejections = guards.max_refused_steps
     contact = (
