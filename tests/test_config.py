@@ -132,7 +132,7 @@ def test_resolve_returns_a_new_dict_and_does_not_touch_inputs():
     cfg["physics"]["beta"] = -5.0
     cfg["run"]["t_end"] = -1.0
     assert resolve()["physics"]["beta"] == 0.0014
-    assert DEFAULTS["run"]["t_end"] == 1.5
+    assert DEFAULTS["run"]["t_end"] == PRESETS["mf"]["run"]["t_end"] > 0
     assert PRESETS["wf"]["physics"]["beta"] == 0.02
 
 

@@ -67,14 +67,14 @@ PRESETS: dict[str, dict] = {
         "physics": {"beta": 0.0014, "eps": 1e-4},
         "initial": {"theta0": 0.4 * math.pi},
         "numerics": {"n": 40, "dt": 1e-3, "tol": 0.0, "geometry_iterations": 0},
-        "run": {"t_end": 1.5, "save_every": 0.005},
+        "run": {"t_end": 1.0, "save_every": 0.005},
     },
     # highly flexible
     "hf": {
         "physics": {"beta": 5.4e-5, "eps": 2e-5},
         "initial": {"theta0": 0.4 * math.pi},
         "numerics": {"n": 96, "dt": 2e-4, "tol": 0.0, "geometry_iterations": 1},
-        "run": {"t_end": 1.5, "save_every": 0.002},
+        "run": {"t_end": 2.0, "save_every": 0.002},
     },
 }
 

@@ -42,14 +42,11 @@ RUN_OVERRIDES: dict[str, dict] = {
 }
 
 #: numerics that differ from the presets, with the reason (reported in README.md)
-NUMERICS_OVERRIDES: dict[str, dict] = {
-    "hf": {
-        "n": 96,
-        "dt": 2e-4,
-        "why": "the hf preset (n = 40, dt = 2.5e-4) diverges at t* ~ 0.09 (for dt = 1e-4 too); "
-        "coarser grids also select a spurious attractor (see 'Exploratory runs')",
-    },
-}
+NUMERICS_OVERRIDES: dict[str, dict] = {}
+# (empty: the presets carry the numerics this study needs. The hf preset, n = 96, dt = 2e-4,
+# one geometry correction per step, was set from the exploratory runs reported in README.md:
+# n <= 40 diverges near t* = 0.09, n = 64-80 select a spurious small-amplitude orbit.)
+
 
 #: the seed's period of the highly flexible filament (t*)
 SEED_PERIOD = 0.056
