@@ -796,12 +796,12 @@ EXPLORATORY_NOTES = """## Exploratory runs behind the HF choices (not re-run by 
 Runs of HF at theta0 = 0.4 pi made while setting up the study (stokesfil 0.1.0, December 2026;
 `stokesfil run --preset hf --set numerics.n=N --set numerics.dt=DT --set run.t_end=3`, and
 restarts from a state on the limit cycle through `initial.shape = "file"`; the n > 96 runs
-called `integrate.run` directly because config caps n at 96). Period P from
+called `integrate.run` directly because config then capped n at 96). Period P from
 `diagnostics.detect_periodic` (t* >= 1.2, or >= 0.3 after a restart):
 
 | N | dt | outcome |
 | --- | --- | --- |
-| 32, 40 (preset) | 2.5e-4, 1e-4 | diverges at t* = 0.09-0.10 (buckled leading arm under-resolved) |
+| 32, 40 (the first hf preset) | 2.5e-4, 1e-4 | diverges at t* = 0.09-0.10 (buckled leading arm under-resolved) |
 | 48 | 2.5e-4 | runs to t* = 3, not periodic (recurrence error 0.11) |
 | 64 | 1e-4 | periodic, P = 0.262 = twice 0.131 (period-doubled small-amplitude orbit 'A') |
 | 80 | 1e-4 | periodic on orbit A, P = 0.134 |
