@@ -100,11 +100,14 @@ def test_closed_form_trajectory_matches_quadrature_of_the_velocity():
 
 
 def _simulate_rotation(beta: float, theta0: float, t_end: float, n: int = 16):
+    # dt resolves the initial bending transient (relaxation time ~ 1 / (beta (c0 + 2) q1^4),
+    # 4.5e-4 at beta = 0.4); with dt = 1e-3 the time error of that transient is as large as
+    # the O(1/beta) theory error being measured
     cfg = cfgmod.resolve(
         {
             "physics": {"beta": beta, "eps": 0.01, "mobility": "nonlocal"},
             "initial": {"theta0": theta0},
-            "numerics": {"n": n, "dt": 1e-3},
+            "numerics": {"n": n, "dt": 1e-4},
             "run": {"t_end": t_end, "save_every": t_end / 10},
         }
     )
