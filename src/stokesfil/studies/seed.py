@@ -801,7 +801,7 @@ called `integrate.run` directly because config then capped n at 96). Period P fr
 
 | N | dt | outcome |
 | --- | --- | --- |
-| 32, 40 (the first hf preset) | 2.5e-4, 1e-4 | diverges at t* = 0.09-0.10 (buckled leading arm under-resolved) |
+| 32, 40 (old preset) | 2.5e-4, 1e-4 | diverges at t* = 0.09-0.10 (leading arm under-resolved) |
 | 48 | 2.5e-4 | runs to t* = 3, not periodic (recurrence error 0.11) |
 | 64 | 1e-4 | periodic, P = 0.262 = twice 0.131 (period-doubled small-amplitude orbit 'A') |
 | 80 | 1e-4 | periodic on orbit A, P = 0.134 |
