@@ -265,6 +265,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 # parser
 # --------------------------------------------------------------------------------------------
 
+
 def _cmd_seed_study(args: argparse.Namespace) -> int:
     from stokesfil.studies import seed_cli
 
