@@ -303,3 +303,37 @@ def test_run_config_file_names_the_output(tmp_path):
     proc = _cli(tmp_path, "run", "myrun.toml", "--quiet")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "myrun.h5").is_file()
+
+
+@needs_solver
+def test_run_area2_spheroid_end_to_end(tmp_path):
+    """EI ~ rho^4 on the spheroid (weak scheme) runs from the command line and resumes."""
+    physics = [
+        "--set",
+        "physics.profile=spheroid",
+        "--set",
+        "physics.stiffness=area2",
+        "--set",
+        "physics.weight=area",
+        "--set",
+        "physics.eps=0.01",
+        "--set",
+        "physics.beta=0.002",
+    ]
+    args = ["run", *physics, "--set", "run.t_end=0.05", "--set", "numerics.n=32"]
+    args += ["--set", "initial.theta0=0"]
+    proc = _cli(tmp_path, *args, "-o", "a2.h5", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    from stokesfil.io import read
+
+    res = read(tmp_path / "a2.h5")
+    assert res.status == "completed" and res.config["physics"]["stiffness"] == "area2"
+    # the initial transient of the light, floppy tips makes the extrapolated geometry poor
+    # for a few steps: 1.65e-5 at dt = 1e-3, 1.07e-6 at dt = 5e-4 (~dt^4, its square)
+    assert np.max(res.length_error) < 1e-4
+    assert res.length_error[-1] < 0.2 * np.max(res.length_error)
+    # the tips lag (U opening upwards) and the free-end tension is zero (natural condition)
+    x = res.x[-1]
+    assert x[0, 1] > x[16, 1] and x[-1, 1] > x[16, 1]
+    # (measured 1.9e-5 at n = 24, then a floor of 1.3e-6 set by dt = 1e-3 for n >= 32)
+    assert np.abs(res.tension[-1][[0, -1]]).max() < 1e-5 * np.abs(res.tension[-1]).max()

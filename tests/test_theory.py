@@ -48,6 +48,7 @@ def test_spheroid_with_uniform_weight_never_rotates(mobility):
         {"mobility": "local"},
         {"profile": "spheroid", "weight": "area"},
         {"stiffness": "area2"},
+        {"profile": "spheroid", "weight": "area", "stiffness": "area2"},  # weak scheme
     ],
 )
 def test_rotation_rate_is_proportional_to_sin_cos_and_o1_rotation_vanishes(kw):
@@ -132,3 +133,31 @@ def test_full_simulation_approaches_the_theory_like_one_over_beta():
     assert errs[-1] < 0.01
     # the translation agrees too (rigid mobilities at theta(t)), and better as beta grows
     assert xerrs[-1] < xerrs[0] and xerrs[-1] < 2e-3
+
+
+def test_area2_spheroid_theory_matches_full_simulations():
+    """Weak scheme (EI ~ rho^4 vanishes at the tips): theory and simulation agree like 1/beta
+    (measured relative errors 0.034, 0.016, 0.0073, 0.0034 at beta = 0.05 .. 0.4)."""
+    theta0, t_end = 0.25 * math.pi, 0.2
+    errs = []
+    for beta in (0.1, 0.4):
+        cfg = cfgmod.resolve(
+            {
+                "physics": {
+                    "beta": beta,
+                    "eps": 0.01,
+                    "profile": "spheroid",
+                    "weight": "area",
+                    "stiffness": "area2",
+                },
+                "initial": {"theta0": theta0},
+                "numerics": {"n": 16, "dt": 1e-4},
+                "run": {"t_end": t_end, "save_every": t_end / 10},
+            }
+        )
+        res = simulate(cfg)
+        th = theory.weakly_flexible(cfg)
+        ang, _ = th.trajectory(res.t, theta0)
+        errs.append(abs(D.orientation(res)[-1] - ang[-1]) / abs(ang[-1] - theta0))
+    assert errs[1] < 0.006
+    assert errs[0] / errs[1] > 3.0  # ~ 4 for a 1/beta law

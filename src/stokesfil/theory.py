@@ -51,21 +51,16 @@ def constrained_velocity(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Velocity and tension of an inextensible filament at shape x under a given force.
 
-    Solves  x_t = M(x) [force + (T x_s)_s],  P2 [x_s . D x_t] = 0,  T(0) = T(1) = 0
-    with the model's mobility and constraint matrices (the same solve as
-    ``FilamentModel.instantaneous``, which is this with force = B x + w e_g).
+    Solves  x_t = M(x) [force + (T x_s)_s]  with the rate form of inextensibility and
+    T = 0 at the ends, using the model's own scheme (``FilamentModel.constrained_velocity``;
+    ``FilamentModel.instantaneous`` is this with force = B x + w e_g).
 
     x: (N, d) shape; force: (d N,) flattened component-major force density (excluding the
     tension force). Returns (velocity (N, d), tension (N,)).
     """
     n, d = x.shape
-    tangent = model.D1 @ x
-    mob = model.mobility(x, tangent)
-    ft = model.tension_force_matrix(tangent)
-    con = model.constraint_matrix(tangent)
-    t_int = np.linalg.solve(con @ (mob @ ft), -con @ (mob @ force))
-    vel = mob @ (force + ft @ t_int)
-    return vel.reshape(d, n).T, model.full_tension(t_int)
+    vel, tension = model.constrained_velocity(x, force)
+    return vel.reshape(d, n).T, tension
 
 
 def _frame(theta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -83,14 +78,9 @@ def _normal_response(model: FilamentModel, theta: float) -> np.ndarray:
     tan, nrm = _frame(theta)
     x0 = np.outer(model.s - 0.5, tan)
     b_hat = model.B / model.params.beta
-    tangent = model.D1 @ x0
-    mob = model.mobility(x0, tangent)
-    ft = model.tension_force_matrix(tangent)
-    con = model.constraint_matrix(tangent)
     # force columns for each unit node deflection: (2N, N)
     forces = np.concatenate([nrm[0] * b_hat, nrm[1] * b_hat], axis=0)
-    t_int = np.linalg.solve(con @ (mob @ ft), -con @ (mob @ forces))
-    vel = mob @ (forces + ft @ t_int)  # (2N, N)
+    vel, _ = model.constrained_velocity(x0, forces)  # (2N, N)
     return nrm[0] * vel[:n] + nrm[1] * vel[n:]
 
 
@@ -106,27 +96,29 @@ def quasi_steady_balance(
         U_t = int_0^1 v_t ds,
     where A0 is the constrained mobility of the straight rod and velocity = v: (N, 2) is a
     given velocity field (the part that bending has to make rigid). Rows and end conditions
-    are those of the time stepper (rectangular collocation).
+    are those of the time stepper (rectangular collocation); with the weak scheme
+    (degenerate stiffness) the balance holds at all N nodes and the end conditions are
+    natural (no end rows).
     Returns (eta (N,), U_n, U_t, Omega).
     """
     n = model.n
     tan, nrm = _frame(theta)
     s = model.s
     resp = _normal_response(model, theta)
-    rows = n - 4
+    p_n = model.normal_rows  # strong: N - 4 first-kind points; weak: all N nodes
+    ends = model.end_rows  # strong: D2, D3 at both ends; weak: none (natural conditions)
+    rows = p_n.shape[0]
     a = np.zeros((n + 2, n + 2))
     b = np.zeros(n + 2)
-    a[:rows, :n] = model.Pn @ resp
-    a[:rows, n] = -model.Pn @ np.ones(n)
-    a[:rows, n + 1] = -model.Pn @ (s - 0.5)
-    b[:rows] = -model.Pn @ (velocity @ nrm)
-    a[rows, :n] = model.D2[0]
-    a[rows + 1, :n] = model.D3[0]
-    a[rows + 2, :n] = model.D2[-1]
-    a[rows + 3, :n] = model.D3[-1]
+    a[:rows, :n] = p_n @ resp
+    a[:rows, n] = -p_n @ np.ones(n)
+    a[:rows, n + 1] = -p_n @ (s - 0.5)
+    b[:rows] = -p_n @ (velocity @ nrm)
+    a[rows : rows + len(ends), :n] = ends
+    rows += len(ends)
     mid = model.cheb.interpolation_matrix(np.array([0.5]))[0]
-    a[rows + 4, :n] = mid
-    a[rows + 5, :n] = mid @ model.D1
+    a[rows, :n] = mid
+    a[rows + 1, :n] = mid @ model.D1
     scale = 1.0 / np.max(np.abs(a), axis=1)
     z = np.linalg.solve(a * scale[:, None], b * scale)
     u_t = float(model.cheb.weights @ (velocity @ tan))

@@ -38,6 +38,27 @@ This identity gives |x^{n+1}_s|^2 - 1 = |x^{n+1}_s - x*_s|^2 exactly (at the col
 points): the length error of every step is the square of the (small) extrapolation error,
 it never accumulates, and no penalty parameter is needed. The integrator (integrate.py)
 chooses a0, h and x* (BDF1/BDF2 coefficients).
+
+Degenerate stiffness (``scheme = "weak"``, chosen automatically when beta_s vanishes at an
+end, i.e. stiffness "area2" on the spheroid, EI ~ (s (1 - s))^2): the strong free-end
+conditions x_ss = x_sss = 0 are then wrong (the true conditions, zero moment beta_s x_ss
+and zero shear (beta_s x_ss)_s, hold for every smooth x), and collocating the force balance
+at every node instead has spurious tip modes that make the step matrix singular. The weak
+scheme computes the force as the exact L2 (Galerkin) projection onto the polynomials of
+degree N - 1 of the weak form, in which the free-end conditions are natural:
+
+    int v . f ds = - int beta_s x_ss . v_ss ds - int T x_s . v_s ds + int w e_g . v ds
+    for all polynomials v   =>   f = Mass^-1 ( -S x - G^T T ) + w e_g,
+
+with S_ij = int beta_s l_i'' l_j'' and Mass_ij = int l_i l_j (Lagrange basis l_j at the
+nodes, Gauss-Legendre quadrature that is exact), the tension T a polynomial of degree N - 2
+(N - 1 values at the degree-(N-2) Lobatto points, no end values imposed: T = 0 at the ends
+is natural too and holds to spectral accuracy), and G_qj = int psi_q x*_s . l_j' ds. The
+constraint is imposed weakly with the same G, G x^{n+1} = int psi_q (1 + |x*_s|^2) / 2, so
+that for the local model the step is a symmetric saddle-point problem whose frozen-geometry
+part dissipates the bending energy. The velocity equation a0 x - M f = h is then collocated
+at all N nodes. See docs/numerics.md ("Degenerate stiffness") for the derivation and checks;
+for uniform stiffness both schemes converge to the same solution (tested).
 """
 
 from __future__ import annotations
@@ -71,9 +92,14 @@ class MobilityNotPositive(ValueError):
 
 
 class FilamentModel:
-    """Static operators for one filament on n Chebyshev nodes (geometry-independent)."""
+    """Static operators for one filament on n Chebyshev nodes (geometry-independent).
 
-    def __init__(self, params: FilamentParams, n: int):
+    scheme: "auto" (default: "weak" when the stiffness vanishes at an end, else "strong"),
+    "strong" (rectangular collocation with x_ss = x_sss = 0 at the ends) or "weak" (Galerkin
+    bending and tension, natural free-end conditions; see the module docstring).
+    """
+
+    def __init__(self, params: FilamentParams, n: int, scheme: str = "auto"):
         self.params = params
         self.n = n
         self.cheb = cheb = Chebyshev(n)
@@ -87,12 +113,17 @@ class FilamentModel:
         self.beta_s = params.beta * profiles.stiffness_profile(
             self.s, params.profile, params.stiffness
         )
-        if np.any(self.beta_s[[0, -1]] <= 0.0):
+        degenerate = bool(np.any(self.beta_s[[0, -1]] <= 0.0))
+        if scheme == "auto":
+            scheme = "weak" if degenerate else "strong"
+        if scheme not in ("strong", "weak"):
+            raise ValueError(f"unknown scheme {scheme!r}")
+        if scheme == "strong" and degenerate:
             raise ValueError(
-                "physics.stiffness = 'area2' with physics.profile = 'spheroid' gives zero "
-                "stiffness at the ends, which the free-end conditions x_ss = x_sss = 0 do not "
-                "fit; use stiffness = 'uniform' or profile = 'cylinder'"
+                "the stiffness vanishes at the ends: the strong free-end conditions do not "
+                "apply; use scheme = 'weak'"
             )
+        self.scheme = scheme
         # bending force f_B = B x per component: -(beta_s x_ss)_ss
         if params.stiffness == "uniform":
             self.B = -params.beta * self.D4
@@ -120,6 +151,35 @@ class FilamentModel:
             setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=float))
         # T(0) = T(1) = 0: interior unknowns only
         self.D1_int = self.D1[:, 1:-1]
+        # theory.py's quasi-steady rows: normal rows and end-condition rows of the scheme
+        self.normal_rows = self.Pn
+        self.end_rows = np.stack([self.D2[0], self.D3[0], self.D2[-1], self.D3[-1]])
+        self.n_tension = n - 2
+        if scheme == "weak":
+            self._build_weak()
+
+    def _build_weak(self) -> None:
+        """Galerkin operators of the weak scheme (module docstring)."""
+        n, params = self.n, self.params
+        # Gauss-Legendre, exact to degree 2 ng - 1 >= 3 n - 6 (the G integrand)
+        ng = n + n // 2 + 4
+        xg, wg = np.polynomial.legendre.leggauss(ng)
+        sg, wg = 0.5 * (xg + 1.0), 0.5 * wg
+        interp = self.cheb.interpolation_matrix(sg)  # (ng, N)
+        e_g = params.beta * profiles.stiffness_profile(sg, params.profile, params.stiffness)
+        d2g = interp @ self.D2
+        stiff = d2g.T @ ((wg * e_g)[:, None] * d2g)  # S_ij = int beta_s l_i'' l_j''
+        mass = interp.T @ (wg[:, None] * interp)
+        self.mass_inv = np.linalg.inv(mass)
+        self.B = np.ascontiguousarray(-self.mass_inv @ stiff)
+        self._gauss_d1 = interp @ self.D1  # (ng, N): x_s at the Gauss points
+        self._gauss_w = wg
+        tcheb = Chebyshev(n - 1)  # tension: degree N - 2, values at its Lobatto points
+        self._psi_w = tcheb.interpolation_matrix(sg) * wg[:, None]  # (ng, N-1)
+        self._tension_to_nodes = tcheb.interpolation_matrix(self.s)  # (N, N-1)
+        self.normal_rows = np.eye(n)
+        self.end_rows = np.zeros((0, n))
+        self.n_tension = n - 1
 
     # ---------------------------------------------------------------------------------
     def gravity_force(self, d: int) -> np.ndarray:
@@ -153,26 +213,63 @@ class FilamentModel:
         c = np.einsum("ik,ka,kj->iaj", self.P2, tangent, self.D1)  # (N-2, d, N)
         return c.reshape(n - 2, d * n)
 
-    def full_tension(self, t_interior: np.ndarray) -> np.ndarray:
-        """(N,) tension with the zero end values re-attached."""
-        out = np.zeros(self.n)
-        out[1:-1] = t_interior
+    def full_tension(self, t_unknowns: np.ndarray) -> np.ndarray:
+        """(N,) node tension from the tension unknowns of the scheme (along axis 0).
+
+        strong: the N - 2 interior values, zero end values re-attached; weak: the N - 1
+        values of the degree-(N-2) polynomial, interpolated to the nodes.
+        """
+        if self.scheme == "weak":
+            return self._tension_to_nodes @ t_unknowns
+        out = np.zeros((self.n,) + np.shape(t_unknowns)[1:])
+        out[1:-1] = t_unknowns
         return out
 
+    def weak_constraint(self, x_star: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weak scheme: G (N-1, d N) with G_q,(a j) = int psi_q x*_a' l_j' ds, and the
+        right-hand side c_q = int psi_q (1 + |x*_s|^2) / 2 ds of G x = c."""
+        tg = self._gauss_d1 @ x_star  # (ng, d)
+        g = np.hstack(
+            [(self._psi_w * tg[:, a, None]).T @ self._gauss_d1 for a in range(tg.shape[1])]
+        )
+        c = self._psi_w.T @ (0.5 * (1.0 + np.sum(tg * tg, axis=1)))
+        return g, c
+
+    def weak_tension_force(self, g: np.ndarray) -> np.ndarray:
+        """Weak scheme: (d N, N-1) matrix T -> f_T = -Mass^-1 G^T T (per component)."""
+        n = self.n
+        d = g.shape[1] // n
+        return -np.vstack([self.mass_inv @ g[:, a * n : (a + 1) * n].T for a in range(d)])
+
     # ---------------------------------------------------------------------------------
-    def instantaneous(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Velocity and tension at shape x: (N, d) -> (x_t (N, d), T (N,))."""
+    def constrained_velocity(
+        self, x: np.ndarray, force: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity of shape x: (N, d) under a given force plus the tension that keeps it
+        inextensible: force (d N,) or (d N, k) columns -> (x_t (d N[, k]), T (N[, k])).
+
+        Solves x_t = M (force + F_T T) with the rate constraint (strong: P2 [x_s . D x_t]
+        = 0 at N - 2 first-kind points; weak: G x_t = 0).
+        """
         n, d = x.shape
         tangent = self.D1 @ x
         mob = self.mobility(x, tangent)
-        ft = self.tension_force_matrix(tangent)
-        con = self.constraint_matrix(tangent)
+        if self.scheme == "weak":
+            con, _ = self.weak_constraint(x)
+            ft = self.weak_tension_force(con)
+        else:
+            ft = self.tension_force_matrix(tangent)
+            con = self.constraint_matrix(tangent)
+        tension = np.linalg.solve(con @ (mob @ ft), -con @ (mob @ force))
+        vel = mob @ (force + ft @ tension)
+        return vel, self.full_tension(tension)
+
+    def instantaneous(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity and tension at shape x: (N, d) -> (x_t (N, d), T (N,))."""
+        n, d = x.shape
         f_other = (self.B @ x).T.reshape(-1) + self.gravity_force(d)
-        lhs = con @ (mob @ ft)
-        rhs = -con @ (mob @ f_other)
-        tension = np.linalg.solve(lhs, rhs)
-        vel = mob @ (f_other + ft @ tension)
-        return vel.reshape(d, n).T, self.full_tension(tension)
+        vel, tension = self.constrained_velocity(x, f_other)
+        return vel.reshape(d, n).T, tension
 
     def implicit(
         self, x_star: np.ndarray, a0: float, history: np.ndarray
@@ -183,6 +280,8 @@ class FilamentModel:
         history: (N, d) the explicit part h of the time derivative.
         Returns x^{n+1}: (N, d) and T^{n+1}: (N,).
         """
+        if self.scheme == "weak":
+            return self._implicit_weak(x_star, a0, history)
         n, d = x_star.shape
         fp = self.finite_part
         mat, rhs = kernels.assemble_step(
@@ -223,7 +322,10 @@ class FilamentModel:
         - normal parts of x_ss = x_sss = 0 at both ends, 4 (d - 1) rows (the tangential
           parts follow from inextensibility; imposing them too makes the system singular);
         - inextensibility x*_s . x^{n+1}_s = (1 + |x*_s|^2) / 2 at the N-1 Lobatto points.
+        The weak scheme has a single (numpy) implementation, ``_implicit_weak``.
         """
+        if self.scheme == "weak":
+            return self._implicit_weak(x_star, a0, history)
         n, d = x_star.shape
         nt, nn = n - 1, n - 4
         tangent = self.D1 @ x_star
@@ -274,6 +376,40 @@ class FilamentModel:
             raise np.linalg.LinAlgError(f"singular step matrix (dgesv info = {info})")
         x_new = z[: d * n].reshape(d, n).T
         return x_new, self.full_tension(z[d * n :])
+
+    def _implicit_weak(
+        self, x_star: np.ndarray, a0: float, history: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One step of the weak scheme: unknowns z = (x^{n+1} flattened, T (N-1)),
+
+            a0 x - M(x*) [ B x + F_T T ] = h + M(x*) w e_g      at the N nodes (d N rows),
+            G(x*) x = c(x*)                                     (N - 1 weak rows),
+
+        with B = -Mass^-1 S and F_T = -Mass^-1 G^T (module docstring).
+        """
+        n, d = x_star.shape
+        dn = d * n
+        mob = self.mobility(x_star)
+        g, c = self.weak_constraint(x_star)
+        ft = self.weak_tension_force(g)
+        ncols = dn + n - 1
+        a = np.empty((ncols, ncols))
+        b = np.empty(ncols)
+        mb = (mob.reshape(dn, d, n) @ self.B).reshape(dn, dn)  # M (I_d (x) B)
+        a[:dn, :dn] = -mb
+        a[np.arange(dn), np.arange(dn)] += a0
+        a[:dn, dn:] = -mob @ ft
+        b[:dn] = history.T.reshape(-1) + mob @ self._gravity[d]
+        a[dn:, :dn] = g
+        a[dn:, dn:] = 0.0
+        b[dn:] = c
+        scale = 1.0 / np.max(np.abs(a), axis=1)
+        a *= scale[:, None]
+        b *= scale
+        _, _, z, info = dgesv(a, b, overwrite_a=1, overwrite_b=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular step matrix (dgesv info = {info})")
+        return z[:dn].reshape(d, n).T, self.full_tension(z[dn:])
 
     def collocation_strain(self, x: np.ndarray) -> float:
         """max | |x_s|^2 - 1 | at the N-1 inextensibility points (|x_s - x*_s|^2 after a step)."""
