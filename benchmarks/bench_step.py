@@ -5,6 +5,9 @@
 Prints the median and the 10-90 % range over `repeat` single steps, for n = 16, 32, 64.
 The step is the full production step: geometry extrapolation, mobility (local + finite part),
 assembly of the (d N + N - 2)-square system, LU solve. Compilation happens before timing.
+
+A second table times the weak scheme (spheroid, stiffness "area2", area weight; numpy
+assembly of the (d N + N - 1)-square system) on the same kind of state.
 """
 
 from __future__ import annotations
@@ -18,9 +21,12 @@ from stokesfil.initial import arc
 from stokesfil.integrate import BDF2Stepper
 from stokesfil.physics.filament import FilamentModel, FilamentParams
 
+STRONG = FilamentParams(beta=0.0014, eps=2e-3)
+WEAK = FilamentParams(beta=0.0014, eps=2e-3, profile="spheroid", weight="area", stiffness="area2")
 
-def time_steps(n: int, repeat: int) -> np.ndarray:
-    model = FilamentModel(FilamentParams(beta=0.0014, eps=2e-3), n)
+
+def time_steps(n: int, repeat: int, params: FilamentParams = STRONG) -> np.ndarray:
+    model = FilamentModel(params, n)
     stepper = BDF2Stepper(model, arc(model.s, 0.0, 2.0)[:, :2], 2.5e-3)
     stepper.strain_tol = np.inf  # time one solve per step (geometry iteration off)
     for _ in range(20):  # warm-up: JIT load, caches
@@ -37,11 +43,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=400)
     args = parser.parse_args()
-    print(f"{'n':>4} {'median us/step':>15} {'p10':>8} {'p90':>8}")
-    for n in (16, 32, 64):
-        us = time_steps(n, args.repeat)
-        p10, med, p90 = np.percentile(us, [10, 50, 90])
-        print(f"{n:>4} {med:>15.1f} {p10:>8.1f} {p90:>8.1f}")
+    for title, params in (("cylinder (strong scheme)", STRONG), ("area2 spheroid (weak)", WEAK)):
+        print(title)
+        print(f"{'n':>4} {'median us/step':>15} {'p10':>8} {'p90':>8}")
+        for n in (16, 32, 64):
+            us = time_steps(n, args.repeat, params)
+            p10, med, p90 = np.percentile(us, [10, 50, 90])
+            print(f"{n:>4} {med:>15.1f} {p10:>8.1f} {p90:>8.1f}")
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ Local slender-body coefficient (model.md section 2), c0 = -c > 0:
 
 Weight w(s) (force per length in units of |F_G| / L, integral 1): ``uniform`` w = 1 or
 ``area`` w = rho^2 / int rho^2 (spheroid: 6 s (1 - s)). Stiffness beta_s(s) = beta * profile:
-``uniform`` or ``area2`` (EI proportional to rho^4, equal to beta at s = 1/2).
+``uniform`` or ``area2`` (EI proportional to rho^4, equal to beta at s = 1/2). On the
+spheroid area2 vanishes at the tips like (s (1 - s))^2; physics/filament.py then uses its weak
+scheme, in which the free-end conditions are natural.
 """
 
 from __future__ import annotations
