@@ -571,3 +571,31 @@ def test_adaptive_run_lands_on_frames_and_resumes_bitwise(tmp_path):
         assert final.status == "completed"
         _assert_same_file(ref_path, path)
         assert final.stats["steps"] == ref.stats["steps"]
+
+
+@pytest.mark.parametrize("tol", [0.0, 1e-6])
+def test_weak_scheme_runs_resume_bitwise(tmp_path, tol):
+    """Area2 spheroid (weak scheme, N - 1 tension unknowns): fixed and adaptive steps.
+
+    (n = 24: at n = 16 this arc start is unresolved, and the run stops on its length error,
+    1.1e-3 at t = 0.07, whatever dt.)"""
+    cfg = {
+        **CFG,
+        "physics": {
+            "beta": 0.002,
+            "eps": 1e-2,
+            "profile": "spheroid",
+            "weight": "area",
+            "stiffness": "area2",
+        },
+        "numerics": {"n": 24, "dt": 1e-3 if tol == 0 else 5e-3, "tol": tol},
+    }
+    ref_path = tmp_path / "ref.h5"
+    ref = simulate(cfg, output=ref_path)
+    assert ref.status == "completed" and ref.stats["adaptive"] == (tol > 0)
+    assert np.max(ref.length_error) < 1e-3
+    path = tmp_path / "run.h5"
+    assert simulate(cfg, output=path, stop=StopAfter(23)).status == "interrupted"
+    final = resume(path)
+    assert final.status == "completed"
+    _assert_same_file(ref_path, path)

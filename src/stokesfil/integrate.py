@@ -349,8 +349,8 @@ def _solve_step(model, a0, history, x_star, first, strain_tol, iterations):
     iterations = max(STARTUP_ITERATIONS, iterations) if first else iterations
     for _ in range(iterations + 1):
         x_new, tension = model.implicit(x_star, a0, history)
-        x_star = x_new
-    strain = model.collocation_strain(x_new)
+        x_star, x_used = x_new, x_star
+    strain = model.step_strain(x_new, x_used)
     return x_new, tension, strain, first or strain <= strain_tol, iterations + 1
 
 
@@ -855,7 +855,8 @@ def run(
                 if err > guards.max_length_error:
                     raise LengthErrorExceeded(
                         f"length error {err:.3g} > numerics.max_length_error = "
-                        f"{guards.max_length_error:g} at t = {t:.6g}"
+                        f"{guards.max_length_error:g} at t = {t:.6g} (unresolved: increase "
+                        "numerics.n or decrease numerics.dt)"
                     )
                 hit = contact.find(stepper.x) if contact is not None else None
                 if hit is not None:

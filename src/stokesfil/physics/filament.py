@@ -387,6 +387,10 @@ class FilamentModel:
 
         with B = -Mass^-1 S and F_T = -Mass^-1 G^T (module docstring).
         """
+        # C-contiguous copies: BLAS rounding depends on the memory layout, and a resumed run
+        # (states read back from a file) must repeat an uninterrupted one bit for bit
+        x_star = np.ascontiguousarray(x_star, dtype=float)
+        history = np.ascontiguousarray(history, dtype=float)
         n, d = x_star.shape
         dn = d * n
         mob = self.mobility(x_star)
@@ -410,6 +414,19 @@ class FilamentModel:
         if info != 0:
             raise np.linalg.LinAlgError(f"singular step matrix (dgesv info = {info})")
         return z[:dn].reshape(d, n).T, self.full_tension(z[dn:])
+
+    def step_strain(self, x_new: np.ndarray, x_star: np.ndarray) -> float:
+        """How well the extrapolated geometry x* of a step matched its result x^{n+1}.
+
+        strong: max | |x_s|^2 - 1 | at the N-1 constraint points, which equals
+        max |x^{n+1}_s - x*_s|^2 there (module docstring); weak: max |x^{n+1}_s - x*_s|^2 at
+        the same points directly (its |x_s|^2 - 1 also holds the spatial residual of the
+        weak constraint, which no time step can reduce).
+        """
+        if self.scheme == "weak":
+            dxs = self.PtD1 @ (x_new - x_star)
+            return float(np.max(np.sum(dxs * dxs, axis=1)))
+        return self.collocation_strain(x_new)
 
     def collocation_strain(self, x: np.ndarray) -> float:
         """max | |x_s|^2 - 1 | at the N-1 inextensibility points (|x_s - x*_s|^2 after a step)."""
