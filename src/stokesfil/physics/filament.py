@@ -54,10 +54,9 @@ with S_ij = int beta_s l_i'' l_j'' and Mass_ij = int l_i l_j (Lagrange basis l_j
 nodes, Gauss-Legendre quadrature that is exact), the tension T a polynomial of degree N - 2
 (N - 1 values at the degree-(N-2) Lobatto points, no end values imposed: T = 0 at the ends
 is natural too and holds to spectral accuracy), and G_qj = int psi_q x*_s . l_j' ds. The
-constraint is imposed weakly with the same G, G x^{n+1} = int psi_q (1 + |x*_s|^2) / 2, so
-that for the local model the step is a symmetric saddle-point problem whose frozen-geometry
-part dissipates the bending energy. The velocity equation a0 x - M f = h is then collocated
-at all N nodes. See docs/numerics.md ("Degenerate stiffness") for the derivation and checks;
+constraint is imposed weakly with the same G, G x^{n+1} = int psi_q (1 + |x*_s|^2) / 2: a
+saddle-point problem in which the tension is the multiplier of the constraint. The velocity
+equation a0 x - M f = h is then collocated at all N nodes. See docs/numerics.md ("Degenerate stiffness") for the derivation and checks;
 for uniform stiffness both schemes converge to the same solution (tested).
 """
 
