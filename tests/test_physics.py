@@ -338,3 +338,23 @@ def test_convergence_in_n_cylinder_reference_case():
     errs = np.array([np.linalg.norm(mid(n) - ref) for n in (16, 24, 32)])
     assert np.all(errs[:-1] / errs[1:] > 3.0), errs
     assert errs[-1] < 1e-3
+
+
+@pytest.mark.parametrize(
+    "physics", [{}, {"profile": "spheroid", "weight": "area", "stiffness": "area2"}]
+)
+def test_translation_invariance_far_from_the_origin(physics):
+    """A filament that has fallen far must move like one at the origin.
+
+    B annihilates constants only up to its row sums, ~ ulp |beta D4| ~ beta N^8 ulp; applied
+    to absolute positions they gave a spurious force ~ Y beta N^8 ulp (before the fix:
+    6.4e-5, 7.4e-4, 1.8e-2 after 50 steps at n = 48, 64, 96, offset Y = 60, beta = 0.1; now
+    7e-9, 1.6e-7, 4.9e-7). Steps are solved in a frame centred on the filament."""
+    m = model(n=64, beta=0.1, eps=1e-4, **physics)
+    x0 = arc(m.s, 0.3, 1.0)[:, :2]
+    out = []
+    for offset in (0.0, 60.0):
+        st = _bdf2(m, x0 + [0.0, -offset], 1e-3, 50)
+        out.append(st.x + [0.0, offset])
+        assert m.length_error(st.x) < 1e-6
+    assert np.abs(out[0] - out[1]).max() < 2e-6

@@ -24,7 +24,7 @@ def test_constrained_velocity_matches_instantaneous():
     model = FilamentModel(_params(), 16)
     s = model.s
     x = np.stack([np.sin(1.2 * (s - 0.5)) / 1.2, (1 - np.cos(1.2 * (s - 0.5))) / 1.2], axis=1)
-    force = (model.B @ x).T.reshape(-1) + model.gravity_force(2)
+    force = (model.B @ (x - x.mean(axis=0))).T.reshape(-1) + model.gravity_force(2)
     v, tens = theory.constrained_velocity(model, x, force)
     v_ref, t_ref = model.instantaneous(x)
     assert np.allclose(v, v_ref, rtol=1e-10, atol=1e-10)

@@ -56,8 +56,9 @@ nodes, Gauss-Legendre quadrature that is exact), the tension T a polynomial of d
 is natural too and holds to spectral accuracy), and G_qj = int psi_q x*_s . l_j' ds. The
 constraint is imposed weakly with the same G, G x^{n+1} = int psi_q (1 + |x*_s|^2) / 2: a
 saddle-point problem in which the tension is the multiplier of the constraint. The velocity
-equation a0 x - M f = h is then collocated at all N nodes. See docs/numerics.md ("Degenerate stiffness") for the derivation and checks;
-for uniform stiffness both schemes converge to the same solution (tested).
+equation a0 x - M f = h is then collocated at all N nodes. See docs/numerics.md ("Degenerate
+stiffness") for the derivation and checks; for uniform stiffness both schemes converge to the
+same solution (tested).
 """
 
 from __future__ import annotations
@@ -251,6 +252,7 @@ class FilamentModel:
         = 0 at N - 2 first-kind points; weak: G x_t = 0).
         """
         n, d = x.shape
+        x = x - np.mean(x, axis=0)  # translation invariant (see _centred)
         tangent = self.D1 @ x
         mob = self.mobility(x, tangent)
         if self.scheme == "weak":
@@ -266,7 +268,8 @@ class FilamentModel:
     def instantaneous(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity and tension at shape x: (N, d) -> (x_t (N, d), T (N,))."""
         n, d = x.shape
-        f_other = (self.B @ x).T.reshape(-1) + self.gravity_force(d)
+        # B applied to the centred shape (see _centred: B's row sums are not exactly zero)
+        f_other = (self.B @ (x - np.mean(x, axis=0))).T.reshape(-1) + self.gravity_force(d)
         vel, tension = self.constrained_velocity(x, f_other)
         return vel.reshape(d, n).T, tension
 
@@ -279,8 +282,12 @@ class FilamentModel:
         history: (N, d) the explicit part h of the time derivative.
         Returns x^{n+1}: (N, d) and T^{n+1}: (N,).
         """
-        if self.scheme == "weak":
-            return self._implicit_weak(x_star, a0, history)
+        solve = self._implicit_weak if self.scheme == "weak" else self._implicit_compiled
+        return _centred(solve, x_star, a0, history)
+
+    def _implicit_compiled(
+        self, x_star: np.ndarray, a0: float, history: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         n, d = x_star.shape
         fp = self.finite_part
         mat, rhs = kernels.assemble_step(
@@ -323,8 +330,12 @@ class FilamentModel:
         - inextensibility x*_s . x^{n+1}_s = (1 + |x*_s|^2) / 2 at the N-1 Lobatto points.
         The weak scheme has a single (numpy) implementation, ``_implicit_weak``.
         """
-        if self.scheme == "weak":
-            return self._implicit_weak(x_star, a0, history)
+        solve = self._implicit_weak if self.scheme == "weak" else self._implicit_numpy
+        return _centred(solve, x_star, a0, history)
+
+    def _implicit_numpy(
+        self, x_star: np.ndarray, a0: float, history: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         n, d = x_star.shape
         nt, nn = n - 1, n - 4
         tangent = self.D1 @ x_star
@@ -429,7 +440,7 @@ class FilamentModel:
 
     def collocation_strain(self, x: np.ndarray) -> float:
         """max | |x_s|^2 - 1 | at the N-1 inextensibility points (|x_s - x*_s|^2 after a step)."""
-        xs = self.PtD1 @ x
+        xs = self.PtD1 @ (x - np.mean(x, axis=0))
         return float(np.max(np.abs(np.sum(xs * xs, axis=1) - 1.0)))
 
     def min_mobility_eigenvalue(self, x: np.ndarray) -> float:
@@ -446,9 +457,30 @@ class FilamentModel:
         return float(np.linalg.eigvalsh(0.5 * (a + a.T)).min())
 
     def length_error(self, x: np.ndarray) -> float:
-        """max_i | |x_s(s_i)| - 1 |."""
-        tangent = self.D1 @ x
+        """max_i | |x_s(s_i)| - 1 | (of the centred shape: D1's row sums are ~ N^2 ulp)."""
+        tangent = self.D1 @ (x - np.mean(x, axis=0))
         return float(np.max(np.abs(np.sqrt(np.einsum("ia,ia->i", tangent, tangent)) - 1.0)))
+
+
+def _centred(solve, x_star: np.ndarray, a0: float, history: np.ndarray):
+    """Run a step solver in a frame centred on the mean of x* (exact translation invariance).
+
+    The step is a0 x - M(x*)[B x + F_T T] = h + M(x*) w e_g with B annihilating constants
+    and M depending on differences and tangents only, so x = c + y with a constant c gives
+    the same system for y with h - a0 c. In floating point B does not annihilate constants:
+    its row sums are ~ ulp x |B| (|beta D4| ~ beta N^8, so 1e-2 beta at n = 64), and a
+    filament that has fallen a distance Y would feel a spurious force ~ Y beta N^8 ulp
+    (found by an independent study: at beta = 0.1, Y = 60, n = 64 it rotated the rod at
+    0.28 / t*). In the centred frame the only trace of Y is the round-off of the final sum.
+    """
+    # C-contiguous copies first: numpy's summation order (so the rounding of the mean) and
+    # BLAS kernels depend on the memory layout, and a resumed run (states read back from a
+    # file) must repeat an uninterrupted one bit for bit
+    x_star = np.ascontiguousarray(x_star, dtype=float)
+    history = np.ascontiguousarray(history, dtype=float)
+    c = np.mean(x_star, axis=0)
+    y, tension = solve(x_star - c, a0, history - a0 * c)
+    return y + c, tension
 
 
 def _normal_frames(tangent: np.ndarray) -> np.ndarray:
