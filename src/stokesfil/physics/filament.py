@@ -440,8 +440,10 @@ class FilamentModel:
 
     def collocation_strain(self, x: np.ndarray) -> float:
         """max | |x_s|^2 - 1 | at the N-1 inextensibility points (|x_s - x*_s|^2 after a step)."""
-        xs = self.PtD1 @ (x - np.mean(x, axis=0))
-        return float(np.max(np.abs(np.sum(xs * xs, axis=1) - 1.0)))
+        # (not centred, unlike length_error: an error ~ N^2 ulp |x| is far below the 1e-4 a
+        # step is judged by, and this runs every step)
+        xs = self.PtD1 @ x
+        return float(np.abs(np.einsum("ij,ij->i", xs, xs) - 1.0).max())
 
     def min_mobility_eigenvalue(self, x: np.ndarray) -> float:
         """Smallest eigenvalue of the symmetric part of the L2-weighted mobility at shape x.
@@ -458,8 +460,8 @@ class FilamentModel:
 
     def length_error(self, x: np.ndarray) -> float:
         """max_i | |x_s(s_i)| - 1 | (of the centred shape: D1's row sums are ~ N^2 ulp)."""
-        tangent = self.D1 @ (x - np.mean(x, axis=0))
-        return float(np.max(np.abs(np.sqrt(np.einsum("ia,ia->i", tangent, tangent)) - 1.0)))
+        tangent = self.D1 @ (x - x.sum(axis=0) * (1.0 / len(x)))
+        return float(np.abs(np.sqrt(np.einsum("ia,ia->i", tangent, tangent)) - 1.0).max())
 
 
 def _centred(solve, x_star: np.ndarray, a0: float, history: np.ndarray):
@@ -478,7 +480,7 @@ def _centred(solve, x_star: np.ndarray, a0: float, history: np.ndarray):
     # file) must repeat an uninterrupted one bit for bit
     x_star = np.ascontiguousarray(x_star, dtype=float)
     history = np.ascontiguousarray(history, dtype=float)
-    c = np.mean(x_star, axis=0)
+    c = x_star.sum(axis=0) * (1.0 / x_star.shape[0])  # the mean (np.mean costs 2 us more)
     y, tension = solve(x_star - c, a0, history - a0 * c)
     return y + c, tension
 
