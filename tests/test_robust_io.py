@@ -414,3 +414,96 @@ def test_reopen_refuses_foreign_files(tmp_path):
     with pytest.raises(FileNotFoundError):
         H5Writer.reopen(tmp_path / "missing.h5")
     assert not in_use(other) and not in_use(text)
+
+
+def _lookup3(data: bytes) -> int:
+    """Jenkins' lookup3 hashlittle (initval 0): the checksum of HDF5 metadata."""
+    m = 0xFFFFFFFF
+
+    def rot(x: int, k: int) -> int:
+        return ((x << k) | (x >> (32 - k))) & m
+
+    def word(b: bytes) -> int:
+        return int.from_bytes(b, "little")
+
+    length = len(data)
+    a = b = c = (0xDEADBEEF + length) & m
+    i = 0
+    while length > 12:
+        a, b, c = (
+            (a + word(data[i : i + 4])) & m,
+            (b + word(data[i + 4 : i + 8])) & m,
+            (c + word(data[i + 8 : i + 12])) & m,
+        )
+        for x, y, z, k in ((0, 2, 1, 4), (1, 0, 2, 6), (2, 1, 0, 8), (0, 2, 1, 16),
+                           (1, 0, 2, 19), (2, 1, 0, 4)):  # fmt: skip
+            v = [a, b, c]
+            v[x] = ((v[x] - v[y]) & m) ^ rot(v[y], k)
+            v[y] = (v[y] + v[z]) & m
+            a, b, c = v
+        length -= 12
+        i += 12
+    if length == 0:
+        return c
+    tail = data[i:] + bytes(12 - length)
+    a, b, c = (a + word(tail[0:4])) & m, (b + word(tail[4:8])) & m, (c + word(tail[8:12])) & m
+    for x, y, k in ((2, 1, 14), (0, 2, 11), (1, 0, 25), (2, 1, 16), (0, 2, 4), (1, 0, 14),
+                    (2, 1, 24)):  # fmt: skip
+        v = [a, b, c]
+        v[x] = ((v[x] ^ v[y]) - rot(v[y], k)) & m
+        a, b, c = v
+    return c
+
+
+def _set_end_of_allocation(path, end: int) -> None:
+    """Patch the end-of-allocation address in an HDF5 superblock (versions 0-3; the
+    checksum of versions 2-3 is recomputed and checked against the stored one first)."""
+    with open(path, "r+b") as fh:
+        sb = bytearray(fh.read(128))
+        assert sb[:8] == b"\x89HDF\r\n\x1a\n"
+        version = sb[8]
+        if version in (0, 1):
+            size, start = sb[13], (24 if version == 0 else 28)
+        else:
+            size, start = sb[9], 12
+            end_sb = start + 4 * size
+            assert _lookup3(bytes(sb[:end_sb])) == int.from_bytes(sb[end_sb : end_sb + 4], "little")
+        sb[start + 2 * size : start + 3 * size] = int(end).to_bytes(size, "little")
+        if version >= 2:
+            sb[end_sb : end_sb + 4] = _lookup3(bytes(sb[:end_sb])).to_bytes(4, "little")
+        fh.seek(0)
+        fh.write(sb)
+
+
+def test_chunk_past_the_end_of_allocation_is_a_torn_frame(tmp_path):
+    """A SIGKILL can leave a chunk index pointing at or past the superblock's end of
+    allocation in a file that is not truncated (found by the kill loop above: "addr
+    overflow, addr = 40744, size = 192, eoa = 40744"). Reading keeps the frames before that
+    chunk; resuming rebuilds the file instead of letting HDF5 reuse the space."""
+    path = tmp_path / "e.h5"
+    w = H5Writer(path, resolve(), np.linspace(0, 1, N))
+    for k in range(40):
+        w.append(*_frame(k))
+        if k % 3 == 0:
+            w.write_checkpoint(_state(k), initial=k == 0)
+    w.close()
+    with h5py.File(path, "r") as f:
+        ds = f["tension"]
+        chunks = sorted(
+            (ds.id.get_chunk_info(i) for i in range(ds.id.get_num_chunks())),
+            key=lambda c: c.byte_offset,
+        )
+        last = chunks[-1]
+        first_lost = int(last.chunk_offset[0])
+    assert 0 < first_lost < 40
+    _set_end_of_allocation(path, last.byte_offset)
+    res = read(path)
+    assert res.stats["torn"] and len(res.t) <= first_lost
+    _assert_frames_are_prefix(res)
+    ckpt = read_checkpoint(path)
+    assert ckpt is not None and ckpt["frame"] < len(res.t)
+    w = H5Writer.reopen(path)  # for appending after a crash: rebuilt from the checkpoint
+    w.close()
+    again = read(path)
+    assert not again.stats["torn"] and len(again.t) == ckpt["frame"] + 1
+    _assert_frames_are_prefix(again)

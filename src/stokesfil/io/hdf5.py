@@ -377,7 +377,13 @@ class H5Writer:
             f = self._file
             _check_ours(f, path)
             self._n = int(f["s"].shape[0])
-            self._frames = _complete_frames(f, None)
+            self._frames = _complete_frames(f, _usable_size(path))
+            if self._frames < min(f[name].shape[0] for name in _FRAME_DATASETS):
+                # frames whose chunks lie past the end of allocation: appending would let
+                # HDF5 reuse that space, so rebuild the file like a torn one
+                self._file.close()
+                self._file = None
+                return self._rewrite_torn()
             self._ckpt_seq = 0
             group = f.get(CHECKPOINT_GROUP)
             if isinstance(group, h5py.Group):
@@ -394,9 +400,9 @@ class H5Writer:
     def _rewrite_torn(self) -> H5Writer:
         """Replace a torn file by a fresh one holding its frames up to the newest checkpoint."""
         path = self.path
-        with _opened(path) as (f, _real_size):
+        with _opened(path) as (f, size, _torn):
             _check_ours(f, path)
-            n = _complete_frames(f, _real_size)
+            n = _complete_frames(f, size)
             state = _newest_checkpoint(f, n)
             if state is None:
                 raise NotResumable(f"{path}: torn file without a usable checkpoint")
@@ -745,8 +751,11 @@ def _stored_end(path: str) -> int | None:
 
 
 @contextlib.contextmanager
-def _opened(path: str) -> Iterator[tuple[h5py.File, int | None]]:
-    """Open for reading: (file, None), or for a torn file (zero-padded view, real size)."""
+def _opened(path: str) -> Iterator[tuple[h5py.File, int, bool]]:
+    """Open for reading: (file, usable size, torn).
+
+    usable size: the bytes frames may occupy (``_usable_size``); torn: the file is shorter
+    than its superblock says (then opened through a zero-padded view of its real bytes)."""
     error = ""
     try:
         f = _h5file(path, "r")
@@ -754,7 +763,7 @@ def _opened(path: str) -> Iterator[tuple[h5py.File, int | None]]:
         error = " ".join(str(exc).split())
     if not error:
         with f:
-            yield f, None
+            yield f, _usable_size(path), False
         return
     end = _stored_end(path) if "truncated file" in error else None
     if end is None:
@@ -766,19 +775,29 @@ def _opened(path: str) -> Iterator[tuple[h5py.File, int | None]]:
         except Exception as exc:
             raise _not_ours(path, f"torn and unreadable: {exc}") from None
         with f:
-            yield f, padded._real
+            yield f, padded._real, True
     finally:
         padded.close()
 
 
-def _complete_frames(f: h5py.File, real_size: int | None) -> int:
-    """Number of complete frames: len(t) capped by the other datasets and, in a torn file of
-    real_size bytes, by the first frame with bytes beyond the end or a time out of order."""
+def _usable_size(path: str) -> int:
+    """Bytes of a file that frames may occupy: its size, capped by the end of allocation in
+    its superblock. A writer killed at the wrong moment can leave a chunk index that points
+    at or past that end ("addr overflow" when read) although the file is not truncated."""
+    size = os.path.getsize(path)
+    end = _stored_end(path)
+    return size if end is None else min(size, end)
+
+
+def _complete_frames(f: h5py.File, size: int) -> int:
+    """Number of complete frames: len(t) capped by the other datasets, by the first frame
+    with bytes beyond the usable ``size`` (torn or killed writes), and by the first time out
+    of order."""
     n = min(f[name].shape[0] for name in _FRAME_DATASETS)
-    if real_size is None or n == 0:
+    if n == 0:
         return n
     for name in _FRAME_DATASETS:
-        n = min(n, _frames_within(f[name], real_size))
+        n = min(n, _frames_within(f[name], size))
     try:
         t = np.asarray(f["t"][:n], dtype=np.float64)
     except Exception:
@@ -821,7 +840,7 @@ def _load(path: str | os.PathLike, arrays: bool = True) -> tuple[Result, dict]:
     path = os.fspath(path)
     with open(path, "rb"):  # FileNotFoundError / PermissionError / IsADirectoryError as is
         pass
-    with _opened(path) as (f, real_size):
+    with _opened(path) as (f, size, torn):
         _check_ours(f, path)
         try:
             attrs = {k: f.attrs[k] for k in f.attrs}
@@ -834,7 +853,7 @@ def _load(path: str | os.PathLike, arrays: bool = True) -> tuple[Result, dict]:
         if not isinstance(config, dict):
             raise _not_ours(path, "config attribute is not a JSON object")
         try:
-            n = _complete_frames(f, real_size)
+            n = _complete_frames(f, size)
             t = np.asarray(f["t"][:n], dtype=np.float64)
             s = np.asarray(f["s"][()], dtype=np.float64)
             length_error = np.asarray(f["length_error"][:n], dtype=np.float64)
@@ -854,7 +873,7 @@ def _load(path: str | os.PathLike, arrays: bool = True) -> tuple[Result, dict]:
     except (TypeError, ValueError):
         wall_time = math.nan
     stats: dict = {
-        "torn": real_size is not None,
+        "torn": torn or n < stored,
         "frames_lost": int(stored - n),
         "failure": _text(attrs.get("failure", "")),
     }
@@ -892,10 +911,10 @@ def read_checkpoint(path: str | os.PathLike) -> dict | None:
     path = os.fspath(path)
     with open(path, "rb"):
         pass
-    with _opened(path) as (f, real_size):
+    with _opened(path) as (f, size, _torn):
         _check_ours(f, path)
         try:
-            return _newest_checkpoint(f, _complete_frames(f, real_size))
+            return _newest_checkpoint(f, _complete_frames(f, size))
         except Exception as exc:
             raise _not_ours(path, f"unreadable datasets: {exc}") from None
 
