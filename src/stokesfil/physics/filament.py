@@ -154,7 +154,6 @@ class FilamentModel:
         # theory.py's quasi-steady rows: normal rows and end-condition rows of the scheme
         self.normal_rows = self.Pn
         self.end_rows = np.stack([self.D2[0], self.D3[0], self.D2[-1], self.D3[-1]])
-        self.n_tension = n - 2
         if scheme == "weak":
             self._build_weak()
 
@@ -179,7 +178,6 @@ class FilamentModel:
         self._tension_to_nodes = tcheb.interpolation_matrix(self.s)  # (N, N-1)
         self.normal_rows = np.eye(n)
         self.end_rows = np.zeros((0, n))
-        self.n_tension = n - 1
 
     # ---------------------------------------------------------------------------------
     def gravity_force(self, d: int) -> np.ndarray:
