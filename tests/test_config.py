@@ -84,7 +84,11 @@ def test_defaults_are_the_mf_preset():
     }
     assert cfg["physics"]["beta"] == 0.0014 and cfg["physics"]["eps"] == 1e-4
     assert cfg["initial"]["theta0"] == pytest.approx(0.4 * math.pi)
-    assert cfg["numerics"] == {**PRESETS["mf"]["numerics"], **SAFEGUARDS["numerics"]}
+    assert cfg["numerics"] == {
+        "scheme": "auto",
+        **PRESETS["mf"]["numerics"],
+        **SAFEGUARDS["numerics"],
+    }
     assert cfg["run"] == {**PRESETS["mf"]["run"], **SAFEGUARDS["run"]}
 
 
@@ -118,8 +122,18 @@ def test_presets(name, beta, eps, theta0):
         "path": "",
     }
     numerics = PRESETS[name]["numerics"]
-    assert cfg["numerics"] == {**numerics, **SAFEGUARDS["numerics"]}
-    assert set(numerics) == {"n", "dt", "tol", "geometry_iterations"}
+    assert cfg["numerics"] == {"scheme": "auto", **numerics, **SAFEGUARDS["numerics"]}
+    assert (
+        {"n", "dt", "tol", "geometry_iterations"}
+        <= set(numerics)
+        <= {
+            "n",
+            "dt",
+            "tol",
+            "geometry_iterations",
+            "scheme",
+        }
+    )
     assert cfg["run"] == {**PRESETS[name]["run"], **SAFEGUARDS["run"]}
 
 

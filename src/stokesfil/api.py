@@ -58,7 +58,7 @@ def build_model(config: dict, n: int | None = None) -> FilamentModel:
     """The discrete filament model for a resolved configuration (n overrides numerics.n)."""
     n = int(config["numerics"]["n"] if n is None else n)
     try:
-        return FilamentModel(filament_params(config), n)
+        return FilamentModel(filament_params(config), n, scheme=config["numerics"]["scheme"])
     except ValueError as exc:  # physically inconsistent combination of profiles
         raise cfgmod.ConfigError(str(exc)) from None
 

@@ -5,8 +5,8 @@ The resolved configuration is a nested dict::
     {"name": str,
      "physics":  {"beta", "eps", "mobility", "profile", "weight", "stiffness", "gravity"},
      "initial":  {"shape", "theta0", "curvature", "path"},
-     "numerics": {"n", "dt", "tol", "geometry_iterations", "max_length_error", "contact_distance",
-                  "max_unconverged_steps"},
+     "numerics": {"n", "dt", "tol", "scheme", "geometry_iterations", "max_length_error",
+                  "contact_distance", "max_unconverged_steps"},
      "run":      {"t_end", "save_every", "checkpoint_every", "checkpoint_seconds"}}
 
 Layers, lowest first: DEFAULTS (= the ``mf`` preset plus the run safeguards), a preset from
@@ -52,6 +52,7 @@ _COMMON: dict = {
         "end_cap": 16.0,
     },
     "initial": {"shape": "straight", "curvature": 0.0, "path": ""},
+    "numerics": {"scheme": "auto"},
 }
 
 PRESETS: dict[str, dict] = {
@@ -69,11 +70,19 @@ PRESETS: dict[str, dict] = {
         "numerics": {"n": 40, "dt": 1e-3, "tol": 0.0, "geometry_iterations": 0},
         "run": {"t_end": 1.0, "save_every": 0.005},
     },
-    # highly flexible
+    # highly flexible: the weak scheme, converged in n at 64 where the strong one is not at
+    # 128 (docs/numerics.md section 3: HF period 0.2157 / 0.2159 / 0.2159 / 0.2158 at
+    # n = 48 / 64 / 80 / 96, dt = 2e-4; 0.2155 / 0.2154 at n = 64 / 96, dt = 1e-4)
     "hf": {
         "physics": {"beta": 5.4e-5, "eps": 2e-5},
         "initial": {"theta0": 0.4 * math.pi},
-        "numerics": {"n": 96, "dt": 2e-4, "tol": 0.0, "geometry_iterations": 1},
+        "numerics": {
+            "n": 64,
+            "dt": 1e-4,
+            "tol": 0.0,
+            "geometry_iterations": 1,
+            "scheme": "weak",
+        },
         "run": {"t_end": 2.0, "save_every": 0.002},
     },
 }
@@ -214,6 +223,7 @@ SCHEMA: dict[str, dict[str, _Field]] = {
             "0 = fixed step dt)",
             lambda v: 0 <= v <= 0.01,
         ),
+        "scheme": _enum("auto", "strong", "weak"),
         "geometry_iterations": _Field(
             "int",
             "an integer in [0, 4] (geometry corrections per step towards fully implicit BDF2)",

@@ -120,8 +120,9 @@ class FilamentModel:
             raise ValueError(f"unknown scheme {scheme!r}")
         if scheme == "strong" and degenerate:
             raise ValueError(
-                "the stiffness vanishes at the ends: the strong free-end conditions do not "
-                "apply; use scheme = 'weak'"
+                "numerics.scheme = 'strong': the stiffness vanishes at the ends (physics."
+                "stiffness = 'area2' on the spheroid), so the strong free-end conditions do not "
+                "apply; use numerics.scheme = 'weak' or 'auto'"
             )
         self.scheme = scheme
         # bending force f_B = B x per component: -(beta_s x_ss)_ss

@@ -43,20 +43,20 @@ RUN_OVERRIDES: dict[str, dict] = {
 
 #: numerics that differ from the presets, with the reason (reported in README.md)
 NUMERICS_OVERRIDES: dict[str, dict] = {}
-# (empty: the presets carry the numerics this study needs. The hf preset, n = 96, dt = 2e-4,
-# one geometry correction per step, was set from the exploratory runs reported in README.md:
-# n <= 40 diverges near t* = 0.09, n = 64-80 select a spurious small-amplitude orbit.)
+# (empty: the presets carry the numerics this study needs. The hf preset, weak scheme,
+# n = 64, dt = 1e-4, one geometry correction per step, was set from the exploratory runs
+# reported in README.md.)
 
 
 #: the seed's period of the highly flexible filament (t*)
 SEED_PERIOD = 0.056
 #: HF: periodicity analysed from this time on (the attractor is reached at t* ~ 1-1.2)
 HF_PERIODIC_FROM = 1.2
-#: HF convergence checks: restart time, run length, transient skipped, coarser n
+#: HF convergence checks: restart time, run length, transient skipped, finer n
 HF_RESTART = 1.2
 HF_RESTART_LENGTH = 0.8
 HF_RESTART_TRANSIENT = 0.1
-HF_COARSE_N = 80
+HF_FINE_N = 96
 #: length of the HF animation (the end of the run, about three periods)
 GIF_WINDOW = 0.6
 
@@ -158,13 +158,13 @@ def cases(quick: bool = False) -> list[Case]:
                 extra={"base": key, "refine": "dt"},
             )
         )
-    # HF: n is already at the cap (96), and the periodic regime needs t* > 1 from a straight
-    # start, so the checks restart from the base run's state on the attractor at
-    # HF_RESTART (a coarser n, and a halved dt) and measure period and drift again.
+    # HF: the periodic regime needs t* > 1 from a straight start, so the checks restart from
+    # the base run's state on the attractor at HF_RESTART (a finer n, and a halved dt) and
+    # measure period and drift again.
     base = next(c for c in out if c.key == "hf_040")
     cfg = base.config()
     n, dt = cfg["numerics"]["n"], cfg["numerics"]["dt"]
-    for key, nn, dd, refine in (("hf_040_coarser_n", HF_COARSE_N, dt, "n"),
+    for key, nn, dd, refine in (("hf_040_finer_n", HF_FINE_N, dt, "n"),
                                 ("hf_040_half_dt", n, dt / 2, "dt")):  # fmt: skip
         out.append(Case(key, "hf", base.theta0, n=nn, dt=dd, t_end=HF_RESTART_LENGTH,
                         role="convergence", label=f"N = {nn}, dt = {dd:.3g} (restart)",
@@ -706,8 +706,8 @@ def _write_report(outdir: str, results: dict, figures: list[str], fig_errors: di
         verdict = "periodic: agree; period: " + (
             "agree"
             if max(rel) < 0.1
-            else f"DISAGREE: ours {min(periods):.4f}-{max(periods):.4f} (not converged in N, "
-            "see 'Exploratory runs': 0.198 at N = 80 to ~0.213 at N = 128) vs the seed's 0.056"
+            else f"DISAGREE: ours {min(periods):.4f}-{max(periods):.4f} (converged: see the "
+            "convergence column and 'Exploratory runs') vs the seed's 0.056"
         )
     else:
         verdict = "DISAGREE: no periodic regime detected"
@@ -793,7 +793,8 @@ def _write_report(outdir: str, results: dict, figures: list[str], fig_errors: di
 
 EXPLORATORY_NOTES = """## Exploratory runs behind the HF choices (not re-run by this command)
 
-Runs of HF at theta0 = 0.4 pi made while setting up the study (stokesfil 0.1.0, December 2026;
+Runs of HF at theta0 = 0.4 pi made while setting up the study. The first table uses the strong
+scheme, the hf preset as it was then (stokesfil 0.1.0, December 2026;
 `stokesfil run --preset hf --set numerics.n=N --set numerics.dt=DT --set run.t_end=3`, and
 restarts from a state on the limit cycle through `initial.shape = "file"`; the n > 96 runs
 called `integrate.run` directly because config then capped n at 96). Period P from
@@ -812,11 +813,34 @@ called `integrate.run` directly because config then capped n at 96). Period P fr
 | restart B -> 80, 112, 128 | 1e-4 | stays on B: P = 0.198, 0.208, ~0.213 (N = 128 still settling) |
 
 So HF settles on one limit cycle whatever theta0, with drift per period converged to 1 %
-(-0.1375 to -0.1391 L for N = 80-128) but a period that still grows with N (+2.5 % per 16
-nodes up to N = 128): the cylinder's end caps (16 radii = 1.6e-4 L at eps = 2e-5) are not
-resolved by the Chebyshev end spacing (~2.5/N^2) below N ~ 128. Our period is 0.20-0.21 t*
-and is not converged beyond that; it is in any case about 3.7 times the seed's 0.056. The
-seed's value is not reproduced by any resolution we ran.
+(-0.1375 to -0.1391 L for N = 80-128) but, with the strong scheme (rectangular collocation,
+x_ss = x_sss = 0 imposed at the ends), a period that still grows with N (+2.5 % per 16 nodes
+up to N = 128).
+
+The weak (Galerkin) scheme of docs/numerics.md section 3, which has the free-end conditions
+natural, converges much faster on the same problem. The runs below used stokesfil 0.1.0 as
+of 13 December 2026: `stokesfil run --preset hf --set numerics.scheme=weak --set
+numerics.n=N --set numerics.dt=DT --set run.t_end=3`, with one geometry correction per
+step, and the period taken from t* >= 1.2:
+
+| N | dt | P | drift per period (L) | mean U |
+| --- | --- | --- | --- | --- |
+| 48 | 2e-4 | 0.21570 | -0.1382 | (-0.641, -33.94) |
+| 64 | 2e-4 | 0.21588 | -0.1382 | (-0.640, -33.94) |
+| 80 | 2e-4 | 0.21587 | | (-0.640, -33.94) |
+| 96 | 2e-4 | 0.21584 | | (-0.640, -33.94) |
+| 64 | 1e-4 | 0.21546 | -0.1382 | (-0.641, -33.95) |
+| 96 | 1e-4 | 0.21543 | -0.1382 | (-0.641, -33.95) |
+| 64 | 2e-4, no geometry correction | 0.21179 | -0.1377 | (-0.650, -34.04) |
+
+- The period is converged in N to 2e-4 from N = 64 on.
+- The time error at dt = 1e-4 is about 2e-3 relative: BDF2 extrapolation from the two dt
+  gives 0.2153.
+- The strong scheme's 0.198 -> 0.213 for N = 80 -> 128 is creeping towards this value: its
+  error is that of the thin end layers.
+- The hf preset therefore uses the weak scheme, N = 64 and dt = 1e-4. The converged period,
+  0.2154 +- 0.0002 t*, is about 3.8 times the seed's 0.056. The seed's value is not
+  reproduced by any resolution we ran.
 """
 
 
