@@ -196,3 +196,17 @@ def test_three_dimensional_solver_keeps_planar_data_planar_and_mirror_symmetry()
     assert np.abs(xc[::-1] + xc).max() < 1e-9
     assert np.abs(st.x[::-1, 1] - st.x[:, 1]).max() < 1e-9
     assert st.x[0, 1] > st.x[m.n // 2, 1] + 0.05  # it bent into a U
+
+
+def test_numerics_scheme_config_key():
+    from stokesfil import config as cfgmod
+    from stokesfil.api import build_model
+
+    assert build_model(cfgmod.resolve(preset="hf")).scheme == "weak"
+    assert build_model(cfgmod.resolve(preset="mf")).scheme == "strong"
+    area2 = {"physics": {"profile": "spheroid", "stiffness": "area2"}}
+    assert build_model(cfgmod.resolve(area2)).scheme == "weak"  # auto
+    with pytest.raises(cfgmod.ConfigError, match="numerics.scheme"):
+        build_model(cfgmod.resolve({**area2, "numerics": {"scheme": "strong"}}))
+    with pytest.raises(cfgmod.ConfigError, match="numerics.scheme"):
+        cfgmod.resolve({"numerics": {"scheme": "galerkin"}})
