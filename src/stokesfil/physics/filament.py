@@ -267,8 +267,9 @@ class FilamentModel:
     def instantaneous(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity and tension at shape x: (N, d) -> (x_t (N, d), T (N,))."""
         n, d = x.shape
-        # B applied to the centred shape (see _centred: B's row sums are not exactly zero)
-        f_other = (self.B @ (x - np.mean(x, axis=0))).T.reshape(-1) + self.gravity_force(d)
+        # the centred shape (see _centred: B's row sums are not exactly zero)
+        x = x - np.mean(x, axis=0)
+        f_other = (self.B @ x).T.reshape(-1) + self.gravity_force(d)
         vel, tension = self.constrained_velocity(x, f_other)
         return vel.reshape(d, n).T, tension
 
@@ -396,10 +397,7 @@ class FilamentModel:
 
         with B = -Mass^-1 S and F_T = -Mass^-1 G^T (module docstring).
         """
-        # C-contiguous copies: BLAS rounding depends on the memory layout, and a resumed run
-        # (states read back from a file) must repeat an uninterrupted one bit for bit
-        x_star = np.ascontiguousarray(x_star, dtype=float)
-        history = np.ascontiguousarray(history, dtype=float)
+        # (called through _centred, which passes C-contiguous arrays: needed for bitwise resume)
         n, d = x_star.shape
         dn = d * n
         mob = self.mobility(x_star)
