@@ -549,3 +549,37 @@ def test_example_sweep_is_valid():
     assert inv_beta[0] == pytest.approx(10) and inv_beta[-1] == pytest.approx(1e5)
     profiles = {(c.config["physics"]["profile"], c.config["physics"]["weight"]) for c in spec.cases}
     assert profiles == {("cylinder", "uniform"), ("spheroid", "area")}
+
+
+def test_sweep_over_pair_spacing_reports_the_group(tmp_path):
+    """Many-fibre keys sweep like any other: a pair side by side at two spacings; each case
+    is summarised by the group's numbers, and the closer pair falls faster."""
+    import pandas as pd
+
+    spec = sweep.parse_sweep(
+        {
+            "name": "pair",
+            "base": {
+                "physics": {"beta": 0.01, "eps": 0.01},
+                "fibres": {"count": 2, "layout": "row"},
+                "initial": {"theta0": math.pi / 2},  # vertical, side by side along x
+                "numerics": {"n": 12, "dt": 2e-3},
+                "run": {"t_end": 0.02, "save_every": 0.004},
+            },
+            "axes": {"fibres.spacing": [0.5, 4.0]},
+        }
+    )
+    outcome = sweep.run_sweep(spec, tmp_path / "pair", workers=1)
+    assert (outcome.n_cases, outcome.completed) == (2, 2)
+    df = pd.read_csv(tmp_path / "pair" / "summary.csv").set_index("fibres.spacing")
+    assert list(df["regime"]) == ["group", "group"] and set(df["fibres"]) == {2.0}
+    for spacing in (0.5, 4.0):  # in t* = 0.02 the pair tilts and drifts by little
+        assert df.loc[spacing, "pair_separation"] == pytest.approx(spacing, rel=1e-2)
+    assert df.loc[0.5, "relative_orientation"] > df.loc[4.0, "relative_orientation"] > 0
+    assert df.loc[0.5, "group_speed"] > df.loc[4.0, "group_speed"] > 0
+    with h5py.File(tmp_path / "pair" / spec.cases[0].filename, "r") as f:
+        assert f["x"].shape[1:] == (2, 12, 3)
+    from stokesfil.viz.regime_map import regime_map
+
+    with pytest.raises(ConfigError, match="many fibres"):
+        regime_map(tmp_path / "pair", out_dir=tmp_path / "maps")

@@ -113,10 +113,12 @@ def group_summary(run, *, cluster_distance: float = 0.1) -> dict:
     and relative orientation."""
     x = _x(run)
     m = x.shape[1]
+    velocity = group_velocity(run)[-1].tolist() if len(run.t) >= 3 else [float("nan")] * 3
     out = {
         "fibres": m,
         "t_end": float(run.t[-1]) if len(run.t) else float("nan"),
-        "group_velocity": group_velocity(run)[-1].tolist() if len(run.t) >= 3 else None,
+        "group_velocity": velocity,
+        "group_speed": float(np.linalg.norm(velocity)),
         "cloud_size": float(cloud_size(run)[-1]),
         "cloud_aspect": float(cloud_aspect(run)[-1]),
         "clusters": int(clusters(run, cluster_distance)[-1]),

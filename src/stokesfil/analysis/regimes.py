@@ -25,8 +25,9 @@ import numpy as np
 
 __all__ = ["DIAGNOSTIC_COLUMNS", "REGIMES", "SAG_STRAIGHT", "classify", "flat_diagnostics"]
 
-#: The regimes, in the order used by tables and maps.
-REGIMES = ("steady-straight", "steady-U", "periodic", "unsettled", "failed")
+#: The regimes, in the order used by tables and maps ("group": a run of many fibres, which
+#: the single-fibre regimes do not classify).
+REGIMES = ("steady-straight", "steady-U", "periodic", "unsettled", "group", "failed")
 #: |sag| (in L) below which a steady filament counts as straight.
 SAG_STRAIGHT = 1e-2
 #: The main flat diagnostics, in table order (the other keys of a row follow them).

@@ -132,6 +132,11 @@ def regime_map(
     df = df[df["status"] != "pending"].copy()
     if df.empty:
         raise ConfigError(f"{sweep_dir}: no finished case to draw")
+    if (df["regime"] == "group").any():
+        raise ConfigError(
+            f"{sweep_dir}: a sweep of many fibres (regime 'group'); regime maps classify "
+            "single-fibre runs (its numbers are in summary.csv / summary.nc)"
+        )
     if df["physics.beta"].nunique() < 2:
         raise ConfigError(
             f"{sweep_dir}: physics.beta does not vary; a regime map needs a beta axis"

@@ -101,9 +101,13 @@ def run_case(task: Mapping) -> dict:
             row["error"] = one_line(f"run {result.status}: {result.reason or 'no reason given'}")
     except Exception as exc:  # recorded, never raised: one case must not stop the sweep
         row["error"] = exception_text(exc)
+    many = result is not None and result.n_fibres > 1
     if result is not None and len(result.t) >= 2:
         try:
-            from stokesfil.analysis.diagnostics import summary
+            if many:  # the group's numbers (analysis/groups.py)
+                from stokesfil.analysis.groups import group_summary as summary
+            else:
+                from stokesfil.analysis.diagnostics import summary
 
             for key, value in flat_diagnostics(summary(result)).items():
                 row.setdefault(key, value)  # never over the task's own fields
@@ -111,7 +115,11 @@ def run_case(task: Mapping) -> dict:
             if row["status"] == "completed":
                 row["status"] = "failed"
                 row["error"] = one_line(f"diagnostics failed: {type(exc).__name__}: {exc}")
-    row["regime"] = classify(row, row["status"])
+    # the regimes classify one fibre; a group of fibres is "group" (or "failed")
+    if many:
+        row["regime"] = "group" if row["status"] == "completed" else "failed"
+    else:
+        row["regime"] = classify(row, row["status"])
     row["finished"] = time.time()
     row["task_time"] = time.perf_counter() - clock
     return row
