@@ -153,6 +153,18 @@ def test_fmm_agrees_with_the_direct_sum_to_its_tolerance(tol):
     assert hydro.Interactions(radii, "auto").uses_fmm(plan) is False  # small: direct
 
 
+def test_auto_evaluator_switches_at_the_measured_crossover():
+    """auto: the FMM above fmm_crossover(fmm_tol) nodes, a lower count for a looser tol."""
+    assert hydro.fmm_crossover(1e-8) == pytest.approx(1.1e5)
+    assert hydro.fmm_crossover(1e-12) == pytest.approx(1.1e5)  # held outside the table
+    assert hydro.fmm_crossover(1e-4) < hydro.fmm_crossover(1e-6) < hydro.fmm_crossover(1e-8)
+    for m, tol, fmm in ((4000, 1e-8, False), (8000, 1e-8, True), (4000, 1e-4, True)):
+        radii = np.full((m, 16), 1e-3)
+        plan = hydro.QuadraturePlan.uniform(np.full(m, 16))
+        assert hydro.Interactions(radii, "auto", fmm_tol=tol).uses_fmm(plan) is fmm
+        assert hydro.Interactions(radii, "direct", fmm_tol=tol).uses_fmm(plan) is False
+
+
 def test_no_coupling_means_independent_fibres():
     f = fibre(16, beta=0.01, eps=1e-3)
     x = np.stack([straight(f.s, 0.2)[:, :2], straight(f.s, 1.0)[:, :2] + [0.3, 0.4]])

@@ -447,8 +447,17 @@ def fmm_velocities(
 
 #: evaluators of the interaction sum by name ("auto" picks by problem size)
 EVALUATORS = ("auto", "direct", "fmm")
-#: auto: the FMM when the direct sum has more than this many target-source pairs
-FMM_FROM_PAIRS = 2_000_000_000
+#: auto: the number of nodes (all fibres) above which the FMM is faster than the direct sum,
+#: at three values of fmm_tol (measured on a 2-core machine, benchmarks/bench_fibres.py; the
+#: direct sum runs on both cores, fmm3dpy on one; docs/numerics.md section 7)
+FMM_CROSSOVER = ((1e-8, 1.1e5), (1e-6, 6.2e4), (1e-4, 4.1e4))
+
+
+def fmm_crossover(fmm_tol: float) -> float:
+    """Number of nodes above which "auto" picks the FMM: FMM_CROSSOVER interpolated in
+    log-log and held constant outside its range of fmm_tol."""
+    tols, nodes = (np.log10(np.array(c)) for c in zip(*FMM_CROSSOVER, strict=True))
+    return float(10.0 ** np.interp(math.log10(fmm_tol), tols, nodes))
 
 
 class Interactions:
@@ -458,7 +467,7 @@ class Interactions:
     evaluates the sum with N Gauss-Legendre points on every source fibre, and
     points_for_distance(d) for the pairs of fibres closer than near_distance(N) (``plan``).
     evaluator: "direct" (compiled direct sum), "fmm" (fmm3dpy, to the relative precision
-    fmm_tol) or "auto" (the FMM above FMM_FROM_PAIRS target-source pairs).
+    fmm_tol) or "auto" (the FMM above fmm_crossover(fmm_tol) nodes in all).
     """
 
     def __init__(self, radii: np.ndarray, evaluator: str = "auto", fmm_tol: float = 1e-8):
@@ -495,7 +504,8 @@ class Interactions:
         """Whether a sum with this plan goes to the FMM."""
         if self.evaluator != "auto":
             return self.evaluator == "fmm"
-        return self.m * self.n * int(np.sum(plan.base)) > FMM_FROM_PAIRS
+        # the direct sum costs (target nodes) x (source points); the FMM their sum
+        return math.sqrt(self.m * self.n * int(np.sum(plan.base))) > fmm_crossover(self.fmm_tol)
 
     def velocities(self, x: np.ndarray, f: np.ndarray, plan: QuadraturePlan | None = None):
         """(M, N, d) velocity at each fibre's nodes from the forces f: (M, N, d) of all the
