@@ -338,3 +338,40 @@ def test_run_area2_spheroid_end_to_end(tmp_path):
     # (measured 1.9e-5 at n = 24, then a floor of 1.3e-6 set by dt = 1e-3 for n >= 32)
     tension = res.tension[-1, 0]
     assert np.abs(tension[[0, -1]]).max() < 1e-5 * np.abs(tension).max()
+
+
+def test_runs_past_the_size_limits_are_refused_unless_forced(tmp_path, capsys, monkeypatch):
+    """A run that would save too many frames, write too much or take too many steps is
+    refused before anything is written (one line naming the key, exit 2); --force runs it."""
+    out = tmp_path / "big.h5"
+    for setting, words in (
+        ("run.save_every=1e-6", ("run.save_every = 1e-06", "1,000,001 frames", "--force")),
+        ("numerics.dt=1e-9", ("numerics.dt = 1e-09", "1,000,000,000 steps")),
+    ):
+        code = main(["run", "--preset", "mf", "--set", setting, "-o", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and len(err.splitlines()) == 1 and err.startswith("stokesfil: error: ")
+        assert all(w in err for w in words), err
+        assert not out.exists()
+    import stokesfil.problem as problem
+
+    small = ["--set", "run.t_end=0.004", "--set", "run.save_every=0.001",
+             "--set", "numerics.dt=0.001", "--set", "numerics.n=12"]  # fmt: skip
+    monkeypatch.setattr(problem, "MAX_FRAMES", 3)  # 4 frames: over the (lowered) limit
+    assert main(["run", "--preset", "mf", *small, "-o", str(out), "--quiet"]) == 2
+    assert "more than 3 frames" in capsys.readouterr().err and not out.exists()
+    assert main(["run", "--preset", "mf", *small, "-o", str(out), "--quiet", "--force"]) == 0
+    assert out.exists()
+
+
+def test_run_size_counts_frames_bytes_and_steps():
+    from stokesfil.config import resolve
+    from stokesfil.problem import run_size
+
+    cfg = resolve({"numerics": {"n": 16, "dt": 1e-3}, "run": {"t_end": 1.0, "save_every": 0.01},
+                   "fibres": {"count": 3, "layout": "row", "spacing": 2.0}})  # fmt: skip
+    size = run_size(cfg)
+    assert (size.frames, size.steps, size.adaptive) == (100, 1000, False)
+    assert size.bytes == 101 * 8 * (3 * 16 * 4 + 3 + 1)
+    adaptive = run_size(resolve({**cfg.to_dict(), "numerics": {"n": 16, "dt": 1e-2, "tol": 1e-6}}))
+    assert adaptive.adaptive and adaptive.steps == 100  # at least t_end / dt

@@ -173,7 +173,7 @@ ALLOWED = {
         "result",
         "initial",
     },  # fmt: skip
-    "cli": {"api", "config", "io", "studies", "viz", "solvers", "result", "analysis"},
+    "cli": {"api", "config", "io", "studies", "viz", "solvers", "result", "analysis", "problem"},
     # deprecated aliases of moved modules (docs/architecture.md)
     "diagnostics": {"analysis"},
     "theory": {"analysis"},

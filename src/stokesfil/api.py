@@ -17,7 +17,7 @@ import numpy as np
 from stokesfil import config as cfgmod
 from stokesfil.config.errors import exception_text
 from stokesfil.io import NotResumable
-from stokesfil.problem import Problem
+from stokesfil.problem import Problem, RunSize, check_run_size, run_size
 from stokesfil.result import Result
 from stokesfil.solvers import ivp
 from stokesfil.solvers.steppers import restore
@@ -30,7 +30,7 @@ class ResumeError(NotResumable):
     """A file cannot be resumed (not ours, failed, in use, or no usable checkpoint)."""
 
 
-__all__ = ["ResumeError", "load", "resume", "simulate"]
+__all__ = ["ResumeError", "RunSize", "check_run_size", "load", "resume", "run_size", "simulate"]
 
 
 def simulate(

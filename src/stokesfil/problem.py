@@ -9,6 +9,7 @@ ConfigErrors naming the key, raised before any file is written.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,9 @@ __all__ = [
     "finest_admissible_n",
     "initial_state",
     "repulsion",
+    "run_size",
+    "check_run_size",
+    "RunSize",
     "step_plan",
 ]
 
@@ -170,6 +174,10 @@ def _placed(config: Config, system: System, shape: np.ndarray) -> np.ndarray:
             raise ConfigError(f"{label}: no usable centrelines ({exc})") from None
     contact = _self_contact(config)
     clearance = 2.0 * max(contact.distance if contact else 0.0, config.physics.eps)
+    if fibres.layout == "cloud" and config.contact.strength > 0.0:
+        # random layouts start outside the repulsion's range: it is explicit in time, and
+        # stiff at short distances (docs/model.md section 9.7)
+        clearance = max(clearance, config.contact.range)
     try:
         return arrange(
             shape,
@@ -183,6 +191,71 @@ def _placed(config: Config, system: System, shape: np.ndarray) -> np.ndarray:
         )
     except ValueError as exc:
         raise ConfigError(f"fibres.radius = {fibres.radius:g}: {exc}") from None
+
+
+#: a run is refused (unless forced) past any of these: saved frames, output bytes, steps
+MAX_FRAMES = 100_000
+MAX_BYTES = 4 * 1024**3
+MAX_STEPS = 10_000_000
+
+
+@dataclass(frozen=True)
+class RunSize:
+    """What a run will cost before it starts: frames saved, bytes of the frames in the output
+    file (positions, tensions, length errors, times; HDF5 overhead not counted) and time steps
+    (fixed step: exact; adaptive: the fewest, at the largest step numerics.dt)."""
+
+    frames: int
+    bytes: int
+    steps: int
+    adaptive: bool
+
+    def describe(self) -> str:
+        steps = f"{'at least ' if self.adaptive else ''}{self.steps:,} steps"
+        return f"{self.frames + 1:,} frames, about {_human(self.bytes)}, {steps}"
+
+
+def _human(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000.0 or unit == "GB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1000.0
+    return f"{n:.3g} GB"
+
+
+def run_size(config: Config) -> RunSize:
+    """The RunSize of a configuration (frames include the initial one)."""
+    plan = step_plan(config)
+    m, n = config.fibres.count, config.numerics.n
+    frames = plan.n_frames
+    per_frame = 8 * (m * n * 3 + m * n + m + 1)  # x, tension, length_error, t (float64)
+    if plan.tol > 0.0:
+        steps = max(frames, math.ceil(config.run.t_end / plan.dt - 1e-9))
+    else:
+        steps = frames * plan.steps_per_frame
+    return RunSize(frames, (frames + 1) * per_frame, steps, plan.tol > 0.0)
+
+
+def check_run_size(config: Config) -> RunSize:
+    """run_size(config), or a ConfigError naming the key when the run would save more than
+    MAX_FRAMES frames, write more than MAX_BYTES or take more than MAX_STEPS steps (the
+    command line's --force skips this check)."""
+    size = run_size(config)
+    run, nu = config.run, config.numerics
+    limits = (
+        (size.frames > MAX_FRAMES, f"run.save_every = {run.save_every:g}",
+         f"more than {MAX_FRAMES:,} frames"),
+        (size.bytes > MAX_BYTES, f"run.save_every = {run.save_every:g}",
+         f"more than {_human(MAX_BYTES)} of frames"),
+        (size.steps > MAX_STEPS, f"numerics.dt = {nu.dt:g}", f"more than {MAX_STEPS:,} steps"),
+    )  # fmt: skip
+    for exceeded, key, limit in limits:
+        if exceeded:
+            raise ConfigError(
+                f"{key} (run.t_end = {run.t_end:g}): {size.describe()}, {limit}; "
+                f"shorten the run, save less often or pass --force"
+            )
+    return size
 
 
 def step_plan(config: Config) -> StepPlan:

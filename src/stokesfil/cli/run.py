@@ -54,6 +54,11 @@ def register(subparsers) -> None:
     )
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.add_argument(
+        "--force",
+        action="store_true",
+        help="run even past the size limits (100 000 frames, 4 GB of frames, 10^7 steps)",
+    )
+    run.add_argument(
         "--resume",
         metavar="OUT.h5",
         help="continue an interrupted or killed run from its last checkpoint (configuration "
@@ -223,6 +228,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         cfg = from_source(args.config, preset=preset, overrides=args.overrides)
         out = _output_path(args.output, cfg.name)
+        if not args.force:
+            from stokesfil.problem import check_run_size
+
+            check_run_size(cfg)
     except ConfigError as exc:
         error(exc)
         return EXIT_USAGE
