@@ -1,0 +1,278 @@
+"""Three studies of fibres sedimenting together (docs/many-fibres.md).
+
+    python examples/many_fibres.py [-o many_fibres] [--only pair ring cloud] [--quick]
+
+1. pair:  two vertical fibres side by side (0.5 L apart, in the vertical plane of gravity),
+          from rigid-like to U-shaped (beta = 1, 0.03, 0.005, 0.0015; eps = 0.01): their
+          separation and tilt against time;
+2. ring:  four vertical fibres on a horizontal circle of radius 0.1 L (Tornberg & Shelley
+          2004: beta = 0.025, eps = 2e-3, to t* = 0.025): shapes and velocities, against
+          one fibre alone;
+3. cloud: 100 fibres with random orientations, uniform in a ball of radius 4 L (beta =
+          0.05, eps = 0.01, to t* = 2, with the [contact] repulsion A = 4, delta = 0.15 L):
+          the cloud's velocity against the fibres' own (no interactions) and the point-force
+          cloud, its size, aspect, tail and clusters, and an animation.
+
+Every run is an ordinary stokesfil run (an HDF5 file in the output folder; `stokesfil info`
+and `stokesfil plot` work on it); the figures and a summary (summary.json) are written
+next to them. --quick shortens every run (a smoke test; the numbers then differ
+from docs/many-fibres.md). About 6 minutes on a 2-core machine (full).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from stokesfil.analysis import groups
+from stokesfil.analysis.diagnostics import quadrature_weights
+from stokesfil.api import simulate
+from stokesfil.config import resolve
+from stokesfil.problem import build_system, initial_state
+from stokesfil.viz import plot_run
+
+PAIR_BETAS = (1.0, 0.03, 0.005, 0.0015)
+
+
+def tilt(x: np.ndarray) -> np.ndarray:
+    """(nt, M) angle (degrees) of each fibre's end-to-end vector from the vertical, signed:
+    > 0 when the s = 1 end leans towards +x."""
+    d = x[:, :, -1] - x[:, :, 0]
+    return np.degrees(np.arctan2(d[..., 0], d[..., 1]))
+
+
+def own_velocities(config: dict) -> np.ndarray:
+    """(M, 3) each fibre's centre velocity at the start with the interactions off."""
+    cfg = resolve({**config, "hydro": {"coupling": "none"}})
+    system = build_system(cfg)
+    x0 = initial_state(cfg, system)
+    vel, _ = system.velocity(x0)
+    w = quadrature_weights(system.s)
+    return np.einsum("j,mjk->mk", w / w.sum(), vel)
+
+
+# --------------------------------------------------------------------------------------------
+def pair_study(out: str, quick: bool) -> dict:
+    t_end = 0.5 if quick else 12.0
+    runs = {}
+    for beta in PAIR_BETAS:
+        cfg = {
+            "name": f"pair_beta{beta:g}",
+            "physics": {"beta": beta, "eps": 1e-2},
+            "initial": {"theta0": math.pi / 2},
+            "numerics": {"n": 24, "dt": 1e-3},
+            "run": {"t_end": t_end, "save_every": t_end / 240},
+            "fibres": {"count": 2, "layout": "row", "spacing": 0.5},
+        }
+        runs[beta] = simulate(cfg, output=os.path.join(out, f"pair_beta{beta:g}.h5"))
+    fig = Figure(figsize=(10.0, 4.2), layout="constrained")
+    ax_sep, ax_tilt = fig.subplots(1, 2)
+    summary = {}
+    for beta, res in runs.items():
+        t = np.asarray(res.t)
+        c = groups.centres(res)
+        sep = np.abs(c[:, 1, 0] - c[:, 0, 0])
+        th = tilt(np.asarray(res.x))[:, 0]
+        label = rf"$\beta$ = {beta:g}" + ("" if res.status == "completed" else f" ({res.status})")
+        ax_sep.plot(t, sep, label=label)
+        ax_tilt.plot(t, th, label=label)
+        summary[f"beta={beta:g}"] = {
+            "status": res.status,
+            "reason": res.reason,
+            "t_end": float(t[-1]),
+            "separation_range": [float(sep.min()), float(sep.max())],
+            "separation_end": float(sep[-1]),
+            "tilt_range_deg": [float(th.min()), float(th.max())],
+            "mirror_defect": float(np.max(np.abs(c[:, 0, 0] + c[:, 1, 0] - 2 * c[0, :, 0].mean()))),
+        }
+    ax_sep.set_xlabel("t*")
+    ax_sep.set_ylabel("horizontal distance of the centres / L")
+    ax_sep.set_title("pair side by side: separation")
+    ax_tilt.set_xlabel("t*")
+    ax_tilt.set_ylabel("tilt of fibre 0 from the vertical (deg)")
+    ax_tilt.set_title("tilt (> 0: top leaning towards the other fibre)")
+    for ax in (ax_sep, ax_tilt):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.savefig(os.path.join(out, "pair_separation_tilt.png"), dpi=110)
+    return summary
+
+
+# --------------------------------------------------------------------------------------------
+def ring_study(out: str, quick: bool) -> dict:
+    t_end = 0.005 if quick else 0.025
+    base = {
+        "physics": {"beta": 0.025, "eps": 2e-3},
+        "initial": {"theta0": math.pi / 2},
+        "numerics": {"n": 32, "dt": 1e-4},
+        "run": {"t_end": t_end, "save_every": t_end / 50},
+    }
+    ring_cfg = {**base, "name": "ring", "fibres": {"count": 4, "layout": "ring", "radius": 0.1}}
+    ring = simulate(ring_cfg, output=os.path.join(out, "ring.h5"))
+    single = simulate({**base, "name": "ring_single"}, output=os.path.join(out, "ring_single.h5"))
+    plot_run(ring, os.path.join(out, "ring_figures"))
+    t = np.asarray(ring.t)
+    u_ring = groups.group_velocity(ring)
+    u_one = groups.group_velocity(single)
+    x = np.asarray(ring.x)
+    c = groups.centres(ring)
+    # radial position of the top (s = 1) and bottom (s = 0) ends about the ring's axis
+    axis = c.mean(axis=1, keepdims=True)
+    radial = lambda p: np.linalg.norm((p - axis)[..., [0, 2]], axis=-1).mean(axis=1)  # noqa: E731
+    top, bottom = radial(x[:, :, -1]), radial(x[:, :, 0])
+    fig = Figure(figsize=(10.0, 4.2), layout="constrained")
+    ax_u, ax_r = fig.subplots(1, 2)
+    ax_u.plot(t, -u_ring[:, 1], label="ring of 4 (group)")
+    ax_u.plot(t, -u_one[:, 1], "--", label="one fibre alone")
+    ax_u.set_xlabel("t*")
+    ax_u.set_ylabel(r"fall speed $-U_y$ / ($|F_G| / 8\pi\mu L$)")
+    ax_u.set_title("four-fibre ring: fall speed")
+    ax_r.plot(t, top, label="top ends (s = 1)")
+    ax_r.plot(t, bottom, label="bottom ends (s = 0)")
+    ax_r.plot(t, radial(c), ":", label="centres")
+    ax_r.set_xlabel("t*")
+    ax_r.set_ylabel("distance from the ring's axis / L")
+    ax_r.set_title("ring radius at the ends")
+    for ax in (ax_u, ax_r):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.savefig(os.path.join(out, "ring_velocity_radius.png"), dpi=110)
+    # shapes in the vertical half-plane through the ring's axis and each fibre's centre:
+    # radial distance against height about the fibre's centre, and the bending (distance
+    # from the chord through the ends)
+    fig = Figure(figsize=(9.0, 4.5), layout="constrained")
+    ax, ax_b = fig.subplots(1, 2)
+    for k, style in ((0, ":"), (-1, "-")):
+        for i in range(4):
+            radial_dir = (c[k, i] - axis[k, 0])[[0, 2]]
+            radial_dir /= np.linalg.norm(radial_dir)
+            rho = (x[k, i] - axis[k, 0])[:, [0, 2]] @ radial_dir
+            height = x[k, i, :, 1] - c[k, i, 1]
+            label = f"fibre {i}, t* = {t[k]:.3g}" if k else ("t* = 0" if i == 0 else None)
+            ax.plot(rho, height, style, label=label)
+            if k:  # the straight line through the two ends, at the same heights
+                along = (height - height[0]) / (height[-1] - height[0])
+                chord = rho[0] + (rho[-1] - rho[0]) * along
+                ax_b.plot(np.asarray(ring.s), rho - chord, label=f"fibre {i}")
+    ax.set_xlim(0.0, 0.25)
+    ax.set_xlabel("distance from the ring's axis / L")
+    ax.set_ylabel("height about the fibre's centre / L")
+    ax.set_title("ring: shapes (t* = 0 dotted)")
+    ax_b.set_xlabel("s (0: lower end)")
+    ax_b.set_ylabel("radial offset from the chord / L")
+    ax_b.set_title(f"bending at t* = {t[-1]:.3g} (> 0: outward)")
+    for a in (ax, ax_b):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.savefig(os.path.join(out, "ring_shapes.png"), dpi=110)
+    return {
+        "status": ring.status,
+        "fall_speed_start": float(-u_ring[0, 1]),
+        "fall_speed_end": float(-u_ring[-1, 1]),
+        "single_fall_speed_start": float(-u_one[0, 1]),
+        "ratio_start": float(u_ring[0, 1] / u_one[0, 1]),
+        "ratio_end": float(u_ring[-1, 1] / u_one[-1, 1]),
+        "top_radius": [float(top[0]), float(top[-1])],
+        "bottom_radius": [float(bottom[0]), float(bottom[-1])],
+        "fallen": float(c[0, :, 1].mean() - c[-1, :, 1].mean()),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+def cloud_study(out: str, quick: bool) -> dict:
+    m, radius = 100, 4.0
+    t_end = 0.05 if quick else 2.0
+    cfg = {
+        "name": "cloud",
+        "physics": {"beta": 0.05, "eps": 1e-2},
+        "numerics": {"n": 16, "dt": 1e-3},
+        "run": {"t_end": t_end, "save_every": t_end / 200},
+        "fibres": {"count": m, "layout": "cloud", "radius": radius, "orientation": "random",
+                   "seed": 7},
+        "contact": {"strength": 4.0, "range": 0.15},
+    }  # fmt: skip
+    own = own_velocities(cfg)
+    res = simulate(cfg, output=os.path.join(out, "cloud.h5"))
+    t = np.asarray(res.t)
+    u = groups.group_velocity(res)
+    size = groups.cloud_size(res)
+    aspect = groups.cloud_aspect(res)
+    count = groups.clusters(res, 0.1)
+    # the core: the fibres whose centre is within 2 R of the median centre (robust to the
+    # fibres that leak into the tail), its speed the mean of theirs; the tail: fibres whose
+    # centre is more than 2 R above the median height
+    centres = groups.centres(res)
+    median = np.median(centres, axis=1, keepdims=True)
+    core = np.linalg.norm(centres - median, axis=-1) < 2.0 * radius
+    fibre_uy = np.gradient(centres[..., 1], t, axis=0)
+    core_speed = -np.sum(fibre_uy * core, axis=1) / np.sum(core, axis=1)
+    tail = np.sum(centres[..., 1] > median[..., 1] + 2.0 * radius, axis=1)
+    u_own = float(-own[:, 1].mean())
+    # a ball of M point forces (continuum, Hadamard-Rybczynski): (8/5) (M - 1) / R faster
+    u_points = u_own + 1.6 * (m - 1) / radius
+    fig = Figure(figsize=(10.0, 4.2), layout="constrained")
+    ax_u, ax_s = fig.subplots(1, 2)
+    ax_u.plot(t, -u[:, 1], label="cloud (mean of the centres)")
+    ax_u.plot(t, core_speed, label="core (fibres within 2 R of the median centre)")
+    ax_u.axhline(u_own, ls="--", color="0.4", label="the fibres alone (mean)")
+    ax_u.axhline(u_points, ls=":", color="k", label="ball of point forces, 8(M-1)/(5R) faster")
+    ax_u.set_xlabel("t*")
+    ax_u.set_ylabel(r"fall speed / ($|F_G| / 8\pi\mu L$)")
+    ax_u.set_title(f"cloud of {m} fibres, R = {radius:g} L")
+    ax_s.plot(t, size / size[0], label="radius of gyration / initial")
+    ax_s.plot(t, aspect, label="aspect (vertical / horizontal)")
+    ax_s.plot(t, count / m, label="clusters / M (gap 0.1 L)")
+    ax_s.plot(t, tail / m, label="fraction in the tail (> 2 R above the core)")
+    ax_s.set_xlabel("t*")
+    ax_s.set_title("shape of the cloud")
+    for ax in (ax_u, ax_s):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.savefig(os.path.join(out, "cloud_velocity_shape.png"), dpi=110)
+    plot_run(res, os.path.join(out, "cloud_figures"), animate=True, single_speed=-u_own)
+    return {
+        "status": res.status,
+        "reason": res.reason,
+        "t_end": float(t[-1]),
+        "own_fall_speed_mean": u_own,
+        "cloud_fall_speed_start": float(-u[0, 1]),
+        "cloud_fall_speed_max": float((-u[:, 1]).max()),
+        "cloud_fall_speed_end": float(-u[-1, 1]),
+        "point_force_ball": u_points,
+        "core_fall_speed_start_end": [float(core_speed[0]), float(core_speed[-1])],
+        "tail_fibres_end": int(tail[-1]),
+        "size_ratio_end": float(size[-1] / size[0]),
+        "aspect_start_end": [float(aspect[0]), float(aspect[-1])],
+        "clusters_start_end": [int(count[0]), int(count[-1])],
+        "fallen": float(groups.centres(res)[0, :, 1].mean() - groups.centres(res)[-1, :, 1].mean()),
+    }
+
+
+STUDIES = {"pair": pair_study, "ring": ring_study, "cloud": cloud_study}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("-o", "--output", default="many_fibres", help="output folder")
+    parser.add_argument("--only", nargs="+", choices=sorted(STUDIES), default=list(STUDIES))
+    parser.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
+    args = parser.parse_args()
+    os.makedirs(args.output, exist_ok=True)
+    summary = {}
+    for name in args.only:
+        t0 = time.perf_counter()
+        summary[name] = STUDIES[name](args.output, args.quick)
+        summary[name]["wall_seconds"] = round(time.perf_counter() - t0, 1)
+        print(f"{name}: {json.dumps(summary[name], indent=1)}", flush=True)
+    with open(os.path.join(args.output, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""The runnable examples (examples/), in their short configuration (--quick)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _run_many_fibres(out: Path, *only: str) -> dict:
+    cmd = [sys.executable, str(EXAMPLES / "many_fibres.py"), "-o", str(out), "--quick", "--only"]
+    subprocess.run([*cmd, *only], check=True, capture_output=True, text=True, timeout=600)
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_many_fibres_pair_and_ring(tmp_path):
+    summary = _run_many_fibres(tmp_path, "pair", "ring")
+    for name in ("pair_separation_tilt.png", "ring_velocity_radius.png", "ring_shapes.png",
+                 "ring_figures/ring_3d.png", "pair_beta1.h5", "ring.h5"):  # fmt: skip
+        assert (tmp_path / name).stat().st_size > 0
+    pair = summary["pair"]
+    assert all(case["status"] == "completed" for case in pair.values() if isinstance(case, dict))
+    for case in (v for v in pair.values() if isinstance(v, dict)):
+        assert case["mirror_defect"] < 1e-8  # a mirror-symmetric pair stays symmetric
+        assert case["separation_end"] > 0.5  # side by side, the pair glides apart at first
+    ring = summary["ring"]
+    assert ring["status"] == "completed"
+    assert 1.5 < ring["ratio_start"] < 1.7  # four fibres fall faster than one
+    assert ring["top_radius"][1] < 0.1 < ring["bottom_radius"][1]  # tops in, bottoms out
+
+
+@pytest.mark.slow
+def test_many_fibres_cloud(tmp_path):
+    cloud = _run_many_fibres(tmp_path, "cloud")["cloud"]
+    assert cloud["status"] == "completed"
+    assert (tmp_path / "cloud_figures" / "cloud_fibres.gif").stat().st_size > 0
+    # the cloud falls several times faster than its fibres, close to a ball of point forces
+    assert cloud["cloud_fall_speed_start"] > 3 * cloud["own_fall_speed_mean"]
+    assert cloud["cloud_fall_speed_start"] == pytest.approx(cloud["point_force_ball"], rel=0.1)
