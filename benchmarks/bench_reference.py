@@ -66,7 +66,7 @@ def main() -> None:
         )
     long = run(40, 2.5e-3, t_end=10.0, save_every=0.5)
     asym = []
-    for x in long.x:
+    for x in long.fibre(0).x:  # (N, 3) per frame
         xc = x[:, 0] - x[:, 0].mean()
         asym.append(max(np.abs(xc[::-1] + xc).max(), np.abs(x[::-1, 1] - x[:, 1]).max()))
     print("t* = 10 run (n=40, dt=2.5e-3): mirror-symmetry defect every 0.5 t*:")
