@@ -1,6 +1,7 @@
 """Three studies of fibres sedimenting together (docs/many-fibres.md).
 
     python examples/many_fibres.py [-o many_fibres] [--only pair ring cloud] [--quick]
+        [--cloud-t-end 2]
 
 1. pair:  two vertical fibres side by side (0.5 L apart, in the vertical plane of gravity),
           from rigid-like to U-shaped (beta = 1, 0.03, 0.005, 0.0015; eps = 0.01): their
@@ -9,14 +10,15 @@
           2004: beta = 0.025, eps = 2e-3, to t* = 0.025): shapes and velocities, against
           one fibre alone;
 3. cloud: 100 fibres with random orientations, uniform in a ball of radius 4 L (beta =
-          0.05, eps = 0.01, to t* = 2, with the [contact] repulsion A = 4, delta = 0.15 L):
+          0.05, eps = 0.01, to t* = 2 (--cloud-t-end), with the [contact] repulsion A = 4,
+          delta = 0.15 L):
           the cloud's velocity against the fibres' own (no interactions) and the point-force
           cloud, its size, aspect, tail and clusters, and an animation.
 
 Every run is an ordinary stokesfil run (an HDF5 file in the output folder; `stokesfil info`
 and `stokesfil plot` work on it); the figures and a summary (summary.json) are written
 next to them. --quick shortens every run (a smoke test; the numbers then differ
-from docs/many-fibres.md). About 6 minutes on a 2-core machine (full).
+from docs/many-fibres.md). 3-4 minutes on a 2-core machine (full).
 """
 
 from __future__ import annotations
@@ -185,9 +187,9 @@ def ring_study(out: str, quick: bool) -> dict:
 
 
 # --------------------------------------------------------------------------------------------
-def cloud_study(out: str, quick: bool) -> dict:
+def cloud_study(out: str, quick: bool, t_end: float = 2.0) -> dict:
     m, radius = 100, 4.0
-    t_end = 0.05 if quick else 2.0
+    t_end = 0.05 if quick else t_end
     cfg = {
         "name": "cloud",
         "physics": {"beta": 0.05, "eps": 1e-2},
@@ -262,12 +264,16 @@ def main() -> None:
     parser.add_argument("-o", "--output", default="many_fibres", help="output folder")
     parser.add_argument("--only", nargs="+", choices=sorted(STUDIES), default=list(STUDIES))
     parser.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
+    parser.add_argument("--cloud-t-end", type=float, default=2.0, help="t* of the cloud run")
     args = parser.parse_args()
+    if not 0.0 < args.cloud_t_end <= 50.0:
+        parser.error(f"--cloud-t-end = {args.cloud_t_end:g}: a number in (0, 50]")
     os.makedirs(args.output, exist_ok=True)
     summary = {}
     for name in args.only:
         t0 = time.perf_counter()
-        summary[name] = STUDIES[name](args.output, args.quick)
+        extra = {"t_end": args.cloud_t_end} if name == "cloud" else {}
+        summary[name] = STUDIES[name](args.output, args.quick, **extra)
         summary[name]["wall_seconds"] = round(time.perf_counter() - t0, 1)
         print(f"{name}: {json.dumps(summary[name], indent=1)}", flush=True)
     with open(os.path.join(args.output, "summary.json"), "w") as fh:
