@@ -21,12 +21,14 @@ import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from stokesfil.config.errors import ConfigError, show
 from stokesfil.config.presets import DEFAULTS, PRESETS
 from stokesfil.config.schema import SCHEMA, SECTIONS, TOP_LEVEL, Config
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: Largest number of saved frames a run may ask for (run.t_end / run.save_every).
 MAX_FRAMES = 1_000_000
@@ -126,6 +128,8 @@ def parse_override(item: object) -> tuple[str, str | None, object]:
 
 def _read_npy(path: str | os.PathLike, label: str):
     """The array of an .npy file, or ConfigError naming ``label``."""
+    import numpy as np  # here: ``import stokesfil.config`` (and ``stokesfil --help``) stay light
+
     try:
         if not os.path.isfile(path):
             raise ConfigError(f"{label}: file not found")
@@ -145,6 +149,8 @@ def _read_npy(path: str | os.PathLike, label: str):
 
 def _check_points(arr: np.ndarray, label: str) -> np.ndarray:
     """(P, 3) finite float points of one centreline with some length, else ConfigError."""
+    import numpy as np
+
     arr = arr.astype(np.float64)
     if not np.all(np.isfinite(arr)):
         raise ConfigError(f"{label}: contains non-finite values")
@@ -180,6 +186,8 @@ def load_fibres_path(path: str | os.PathLike) -> np.ndarray:
         )
     if arr.shape[0] < 1:
         raise ConfigError(f"{label}: holds no centreline")
+    import numpy as np
+
     return np.stack([_check_points(c, f"{label} (fibre {i})") for i, c in enumerate(arr)])
 
 

@@ -18,18 +18,20 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import sys
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
-
-import numpy as np
 
 from stokesfil.config.errors import ConfigError, show
 from stokesfil.config.presets import DEFAULTS
 
 
 def _is_bool(value: object) -> bool:
-    return isinstance(value, bool | np.bool_)
+    if isinstance(value, bool):
+        return True
+    np = sys.modules.get("numpy")  # not imported here: a numpy bool implies numpy is loaded
+    return np is not None and isinstance(value, np.bool_)
 
 
 @dataclass(frozen=True)
