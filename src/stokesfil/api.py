@@ -11,17 +11,22 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from stokesfil import config as cfgmod
 from stokesfil.config.errors import exception_text
-from stokesfil.io import NotResumable
-from stokesfil.problem import Problem
+from stokesfil.io.errors import NotResumable
 from stokesfil.result import Result
-from stokesfil.solvers import ivp
-from stokesfil.solvers.steppers import restore
 from stokesfil.solvers.stop import StopFlag
+
+if TYPE_CHECKING:
+    from stokesfil.problem import Problem
+
+# The physics (numba kernels, scipy's LAPACK) and h5py are imported by the functions that
+# use them, so that ``import stokesfil.api`` costs little more than numpy (docs/numerics.md,
+# section 8); a run imports them anyway.
 
 ProgressCallback = Callable[[float, float], None]
 
@@ -78,6 +83,8 @@ def simulate(
             retry = previous.status == "failed" and previous.stats.get("failure") != "exception"
             if not retry:  # a run stopped by a safeguard has nothing to continue: run again
                 return _resume(os.fspath(output), progress=progress, stop=stop)
+    from stokesfil.problem import Problem
+
     problem = Problem.from_config(cfg)
     x0 = problem.initial_state()
     writer = None
@@ -119,6 +126,8 @@ def _resume(
     stop: StopFlag | None,
 ) -> Result:
     from stokesfil.io import FileInUseError, H5Writer, read
+    from stokesfil.problem import Problem
+    from stokesfil.solvers.steppers import restore
 
     try:
         writer = H5Writer.reopen(path)
@@ -182,6 +191,8 @@ def _execute(
 ) -> Result:
     """The step loop with a writer (or None): frames kept in memory and appended to the file
     (x (M, N, 3), tension (M, N), length errors (M,) per frame)."""
+    from stokesfil.solvers import ivp
+
     cfg, system = problem.config, problem.system
     m = system.n_fibres
     frames_t: list[float] = []

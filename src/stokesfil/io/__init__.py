@@ -2,21 +2,36 @@
 
 Modules: ``layout`` (the file format), ``writer`` (``H5Writer``), ``reader`` (``read``,
 ``read_checkpoint``, ``describe``), ``checkpoint`` (checkpoint slots), ``recovery`` (files
-of killed runs and torn files) and ``locks`` (one live writer per file).
+of killed runs and torn files), ``locks`` (one live writer per file) and ``errors``.
+
+The names below are imported on first use (h5py is loaded only by code that opens a file),
+so ``import stokesfil.io`` and ``stokesfil.api`` stay light.
 """
 
-from stokesfil.io.layout import CHECKPOINT_GROUP
-from stokesfil.io.locks import FileInUseError, in_use
-from stokesfil.io.reader import describe, read, read_checkpoint
-from stokesfil.io.writer import H5Writer, NotResumable
+#: public name -> module that defines it
+_PUBLIC = {
+    "CHECKPOINT_GROUP": "stokesfil.io.layout",
+    "FileInUseError": "stokesfil.io.locks",
+    "H5Writer": "stokesfil.io.writer",
+    "NotResumable": "stokesfil.io.errors",
+    "describe": "stokesfil.io.reader",
+    "in_use": "stokesfil.io.locks",
+    "read": "stokesfil.io.reader",
+    "read_checkpoint": "stokesfil.io.reader",
+}
 
-__all__ = [
-    "CHECKPOINT_GROUP",
-    "FileInUseError",
-    "H5Writer",
-    "NotResumable",
-    "describe",
-    "in_use",
-    "read",
-    "read_checkpoint",
-]
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name):
+    if name in _PUBLIC:
+        import importlib
+
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        globals()[name] = value  # later look-ups skip __getattr__
+        return value
+    raise AttributeError(f"module 'stokesfil.io' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

@@ -25,6 +25,7 @@ from stokesfil.io.checkpoint import (
     newest_checkpoint,
     write_slot,
 )
+from stokesfil.io.errors import NotResumable
 from stokesfil.io.layout import (
     CHECKPOINT_GROUP,
     CHECKPOINT_SLOTS,
@@ -47,10 +48,6 @@ from stokesfil.io.recovery import (
     stored_frames,
     usable_size,
 )
-
-
-class NotResumable(ValueError):
-    """The file cannot be continued (finished, failed, or without a usable checkpoint)."""
 
 
 def _version() -> str:
