@@ -1,7 +1,7 @@
 """Start-up cost: wall time of fresh processes (imports, command line, the whole reference run).
 
-    python benchmarks/bench_startup.py [--repeat 7] [--kernels] [--first-run]
-                                       [--importtime [--top 25]]
+    python benchmarks/bench_startup.py [--repeat 7] [--bytecode on|off] [--kernels]
+                                       [--first-run] [--importtime [--top 25]]
 
 Each figure is the wall time of a new Python process started with subprocess (warm file cache:
 one untimed run of each command first), repeated ``--repeat`` times; the table gives the
@@ -27,6 +27,11 @@ the largest cumulative entries of ``python -X importtime -c "import stokesfil.ap
 
 The processes see the code that this script's folder belongs to (``src/`` is put first on
 PYTHONPATH), so a work tree measures its own code even when another one is pip-installed.
+Their bytecode goes to a private PYTHONPYCACHEPREFIX (written by the untimed first runs).
+``--bytecode on`` (default) times modules loaded from .pyc files, as in an installed package;
+``--bytecode off`` compiles stokesfil's own modules from source in every process, as happens
+where PYTHONDONTWRITEBYTECODE=1 is set and the source tree has no __pycache__ (the
+development machine's environment).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -71,11 +77,25 @@ save_every = 0.1
 ENTRY_POINT = "import sys; from stokesfil.cli import main; sys.exit(main())"
 
 
+#: Bytecode of the child processes (set by main): a private PYTHONPYCACHEPREFIX, so that the
+#: figures do not depend on which .pyc files happen to exist; "off" drops stokesfil's own.
+BYTECODE: dict[str, str] = {}
+
+
 def environment(**extra: str) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(SRC), env.get("PYTHONPATH")]))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env.update(BYTECODE)
     env.update(extra)
     return env
+
+
+def drop_own_bytecode() -> None:
+    """``--bytecode off``: remove stokesfil's .pyc files and write no new ones."""
+    prefix = Path(BYTECODE["PYTHONPYCACHEPREFIX"])
+    shutil.rmtree(prefix / SRC.relative_to(SRC.anchor), ignore_errors=True)
+    BYTECODE["PYTHONDONTWRITEBYTECODE"] = "1"
 
 
 def wall(cmd: list[str], env: dict[str, str], cwd: str) -> float:
@@ -107,11 +127,14 @@ def commands(workdir: Path) -> list[tuple[str, list[str]]]:
     ]
 
 
-def table(repeat: int, workdir: Path) -> None:
+def table(repeat: int, workdir: Path, bytecode: str) -> None:
     env = environment()
     cmds = commands(workdir)
-    for _, cmd in cmds:  # warm file cache and numba cache (untimed)
+    for _, cmd in cmds:  # warm file cache, bytecode and numba cache (untimed)
         wall(cmd, env, str(workdir))
+    if bytecode == "off":
+        drop_own_bytecode()
+        env = environment()
     print(f"{'command':<24} {'median s':>9} {'min s':>7}   ({repeat} fresh processes each)")
     for label, cmd in cmds:
         times = [wall(cmd, env, str(workdir)) for _ in range(repeat)]
@@ -215,11 +238,21 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=25, help="entries of --importtime")
     parser.add_argument("--first-run", action="store_true", help="time an empty numba cache")
     parser.add_argument("--kernels", action="store_true", help="time each numba cache load")
+    parser.add_argument(
+        "--bytecode",
+        choices=("on", "off"),
+        default="on",
+        help="on: every module from its cached .pyc (an installed package); off: stokesfil's "
+        "own modules compiled from source in every process (PYTHONDONTWRITEBYTECODE=1 and no "
+        "__pycache__)",
+    )
     args = parser.parse_args()
     print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}, {os.cpu_count()} cpus")
+    print(f"bytecode of stokesfil's modules: {args.bytecode}")
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp:
         workdir = Path(tmp)
-        table(args.repeat, workdir)
+        BYTECODE["PYTHONPYCACHEPREFIX"] = str(workdir / "pycache")
+        table(args.repeat, workdir, args.bytecode)
         if args.kernels:
             kernels(workdir)
         if args.first_run:
