@@ -46,6 +46,7 @@ the N nodes. docs/numerics.md section 3 has the derivation and the checks.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -57,7 +58,7 @@ if TYPE_CHECKING:
     from stokesfil.physics.fibre import Fibre
 
 
-class Scheme:
+class Scheme(ABC):
     """Base of the spatial schemes; ``name`` is the value of ``numerics.scheme``."""
 
     name: ClassVar[str]
@@ -73,39 +74,39 @@ class Scheme:
         """Number of tension unknowns of one fibre."""
         return self.n - self.tension_offset
 
+    @abstractmethod
     def bending_matrix(self) -> np.ndarray:
         """(N, N) B with f_B = B x per component, -(beta_s x_ss)_ss."""
-        raise NotImplementedError
 
+    @abstractmethod
     def tension_operators(self, x: np.ndarray, tangent: np.ndarray):
         """(F_T (d N, nT), C (nT, d N)) of the rate form at shape x: (N, d)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def assemble(self, x_star: np.ndarray, a0: float, history: np.ndarray, load=None):
         """(A, b, scale) of one implicit step (module docstring), x_star and history: (N, d);
         row r of (A, b) is its equation in natural units times scale[r]."""
-        raise NotImplementedError
 
+    @abstractmethod
     def full_tension(self, t_unknowns: np.ndarray) -> np.ndarray:
         """(N[, k]) node tension from the tension unknowns (along axis 0)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def tension_unknowns(self, tension: np.ndarray) -> np.ndarray:
         """The tension unknowns whose node values are ``tension``: (N,)."""
-        raise NotImplementedError
 
     def tension_force(self, x: np.ndarray, tangent: np.ndarray) -> np.ndarray:
         """(d N, nT) F_T at shape x: tension unknowns -> flattened tension force."""
         return self.tension_operators(x, tangent)[0]
 
+    @abstractmethod
     def velocity_rows(self, x_star: np.ndarray) -> np.ndarray:
         """(rows, d N) how a velocity added to x_t enters the rows of ``assemble`` (before
         their scaling): row r holds e_r . P_r u (zero for rows without a velocity)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def step_strain(self, x_new: np.ndarray, x_star: np.ndarray) -> float:
         """How well the geometry x* of a step matched its result x^{n+1} (see Fibre)."""
-        raise NotImplementedError
 
 
 class StrongScheme(Scheme):

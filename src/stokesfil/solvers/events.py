@@ -21,6 +21,7 @@ adaptive controller gives up).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
@@ -82,7 +83,7 @@ class Frame:
     length_error: float
 
 
-class Event:
+class Event(ABC):
     """A condition checked by the time loop (module docstring)."""
 
     at: ClassVar[str] = "step"  # "step" or "frame"
@@ -90,11 +91,12 @@ class Event:
 
     def prepare(self, stepper: Stepper) -> None:
         """Called once before the loop starts (default: nothing)."""
+        return None  # a hook: nothing by default
 
+    @abstractmethod
     def check(self, stepper: Stepper, frame: Frame | None = None) -> str | None:
         """None, or the reason why the run must stop (one line); frame: the frame just saved
         (frame events only)."""
-        raise NotImplementedError
 
 
 class UnconvergedSteps(Event):

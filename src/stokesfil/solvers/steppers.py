@@ -38,6 +38,7 @@ are stored as (N, d), as files have always held them.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -90,7 +91,7 @@ def bdf2_terms(x, x_prev, h: float, h_prev: float | None):
     return a0, history, extrapolate(x, x_prev, h, h_prev)
 
 
-class Stepper:
+class Stepper(ABC):
     """Base of the time steppers of a System (module docstring).
 
     Subclasses set ``name``, the names of their state (``arrays``, ``floats``, ``ints``)
@@ -138,21 +139,21 @@ class Stepper:
 
     # the interface of the time loop --------------------------------------------------
     @classmethod
+    @abstractmethod
     def start(cls, system: System, x0: np.ndarray, plan: StepPlan) -> Stepper:
         """A new stepper for ``plan`` from x0: (M, N, d) at t = 0."""
-        raise NotImplementedError
 
+    @abstractmethod
     def step_towards(self, t_target: float) -> None:
         """One step towards t_target, never past it."""
-        raise NotImplementedError
 
+    @abstractmethod
     def reached(self, t_target: float, frame: int, plan: StepPlan) -> bool:
         """True when frame ``frame`` (time t_target) has been reached."""
-        raise NotImplementedError
 
+    @abstractmethod
     def check_plan(self, plan: StepPlan, frame: int) -> None:
         """ValueError unless this (restored) state fits frame ``frame`` of ``plan``."""
-        raise NotImplementedError
 
     @property
     def unconverged(self) -> int:
@@ -242,6 +243,7 @@ class Stepper:
 
     def _restored(self, state: dict) -> None:
         """Hook for state that is not a plain scalar or array."""
+        return None  # a hook: nothing by default
 
 
 @register
